@@ -18,7 +18,12 @@ if TYPE_CHECKING:
 
 MIN_SAMPLES = 20
 GAP_FACTOR = 1.5  # a time step above 1.5x the median step is a gap
-CLIP_RUN = 5  # this many identical samples at the extreme count as clipping
+# clipping: a flat run at the signal's extreme, judged against a smooth peak of the local curvature
+CLIP_RUN = 5  # flat runs at the extreme shorter than this are never called clipping
+CLIP_LENGTH_FACTOR = 2.0  # clipped if the run is this many times longer than a smooth peak would sit
+CLIP_OVERSHOOT = 3.0  # clipped if the flanks extrapolate above the run by this many (step + fit noise)
+CLIP_FLANK_DROP = 0.1  # flanks: samples beside the run down to this fraction of the range below it
+CLIP_MIN_FLANK = 3  # fewer flank samples than this before that drop: a steep edge (kink)
 
 
 def _signals(record: TestRecord) -> list[tuple[str, np.ndarray | None]]:
@@ -57,18 +62,98 @@ def check_raw_record(record: TestRecord) -> list[str]:
         warnings.append(f"{src}: {int(gaps.sum())} sampling gaps in 'time' (largest {steps.max():.4g} s, "
                         f"median step {median_step:.4g} s)")
     for column, values in (("displacement", record.displacement_m), ("force", record.force_n)):
-        for extreme in (values.max(), values.min()):
-            at = values == extreme
-            if at.sum() >= CLIP_RUN and _longest_run(at) >= CLIP_RUN:
-                warnings.append(f"{src}: column '{column}' looks clipped ({_longest_run(at)} consecutive "
-                                f"samples at {extreme:.6g})")
+        for sign in (1.0, -1.0):
+            found = clipped_extreme(record.time_s, values, sign)
+            if found is not None:
+                run, level, reason = found
+                warnings.append(f"{src}: column '{column}' looks clipped ({run} consecutive samples at "
+                                f"{level:.6g}; {reason})")
     record.provenance.setdefault("warnings", []).extend(warnings)
     return warnings
 
 
-def _longest_run(mask: np.ndarray) -> int:
-    best = run = 0
-    for flag in mask:
-        run = run + 1 if flag else 0
-        best = max(best, run)
-    return best
+def quantisation_step(values: np.ndarray) -> float:
+    """The signal's resolution: the smallest spacing of its distinct values (0 for fewer than 2),
+    ignoring float round-off (spacings below 1e-9 of the largest magnitude)."""
+    levels = np.unique(values)
+    spacing = np.diff(levels)
+    spacing = spacing[spacing > 1e-9 * max(abs(levels[0]), abs(levels[-1]))]
+    return float(spacing.min()) if spacing.size else 0.0
+
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """[start, stop) of every run of True in ``mask``."""
+    edges = np.flatnonzero(np.diff(np.concatenate(([0], mask.astype(np.int8), [0]))))
+    return list(zip(edges[0::2].tolist(), edges[1::2].tolist(), strict=True))
+
+
+def clipped_extreme(time_s: np.ndarray, values: np.ndarray, sign: float = 1.0) -> tuple[int, float, str] | None:
+    """Whether ``values`` is clipped at its maximum (``sign`` +1) or minimum (-1).
+
+    Every run of at least CLIP_RUN samples at the extreme is judged against a smooth peak: a parabola
+    is fitted to the flanks beside the run (up to 2x its length per side, while within CLIP_FLANK_DROP
+    of the range below it). A smooth peak of curvature k with quantisation step q sits at its top
+    value for at most 2 sqrt(2 q / k) of time, and the flanks' parabola tops out within about q of the
+    run. Clipped: the run is CLIP_LENGTH_FACTOR times longer than that, or the parabola tops out
+    CLIP_OVERSHOOT x (q + fit RMS) above the run (the signal runs into a limit with a slope), or the
+    signal falls off the run in fewer than CLIP_MIN_FLANK samples. Runs at the record's ends are not
+    judged; a clip within about 3 q of the true peak is not detectable. Returns (run length, level,
+    reason) of the longest clipped run, or None.
+    """
+    y = sign * np.asarray(values, float)
+    t = np.asarray(time_s, float)
+    top = float(y.max())
+    runs = [(a, b) for a, b in _runs(y == top) if b - a >= CLIP_RUN and a > 0 and b < len(y)]
+    if not runs:
+        return None
+    q = quantisation_step(y)
+    dt = float(np.median(np.diff(t)))
+    drop = max(CLIP_FLANK_DROP * float(np.ptp(y)), 5.0 * q)
+    found = None
+    for a, b in runs:
+        reason = _judge_run(t, y, a, b, q, dt, drop)
+        if reason is not None and (found is None or b - a > found[0]):
+            found = (b - a, sign * top, reason)
+    return found
+
+
+def _flank(y: np.ndarray, edge: int, step: int, limit: int, floor: float) -> np.ndarray:
+    """Indices beside a run, from ``edge`` outwards by ``step``, at most ``limit``, while y >= floor."""
+    idx = np.arange(edge, edge + step * limit, step)
+    idx = idx[(idx >= 0) & (idx < len(y))]
+    below = np.flatnonzero(y[idx] < floor)
+    return idx[: below[0]] if below.size else idx
+
+
+def _judge_run(t: np.ndarray, y: np.ndarray, a: int, b: int, q: float, dt: float, drop: float) -> str | None:
+    """The clipping reason for the flat run y[a:b] at the maximum, or None if a smooth peak explains it."""
+    run = b - a
+    level = float(y[a])
+    limit = max(2 * run, 10)
+    if a < CLIP_MIN_FLANK or b + CLIP_MIN_FLANK > len(y):
+        return None  # too close to the record's ends to judge
+    left = _flank(y, a - 1, -1, limit, level - drop)
+    right = _flank(y, b, 1, limit, level - drop)
+    if min(len(left), len(right)) < CLIP_MIN_FLANK:
+        return f"falls by more than {drop:.3g} within {CLIP_MIN_FLANK} samples of it: a steep edge"
+    idx = np.concatenate((left[::-1], right))
+    centre = 0.5 * (t[a] + t[b - 1])
+    scale = float(np.max(np.abs(t[idx] - centre)))
+    s = (t[idx] - centre) / scale
+    coef = np.polynomial.polynomial.polyfit(s, y[idx], 2)
+    fit_rms = float(np.sqrt(np.mean((np.polynomial.polynomial.polyval(s, coef) - y[idx]) ** 2)))
+    ends = ((t[a] - centre) / scale, (t[b - 1] - centre) / scale)
+    at = [*ends]
+    if coef[2] < 0.0:
+        at.append(float(np.clip(-coef[1] / (2 * coef[2]), *ends)))
+    overshoot = float(np.max(np.polynomial.polynomial.polyval(np.array(at), coef))) - level
+    if overshoot > CLIP_OVERSHOOT * (q + fit_rms):
+        return (f"the signal runs into it with a slope: its flanks extrapolate {overshoot:.3g} above it "
+                f"(quantisation step {q:.3g})")
+    curvature = -2.0 * coef[2] / scale**2
+    if curvature <= 0.0:
+        return None  # flanks within the noise of the run: no curvature to judge its length by
+    smooth_run = 2.0 * np.sqrt(2.0 * q / curvature) / dt + 2.0
+    if run > CLIP_LENGTH_FACTOR * smooth_run:
+        return f"a smooth peak of that curvature would stay there for at most {smooth_run:.0f} samples"
+    return None

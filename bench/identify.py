@@ -7,27 +7,41 @@ Parts (each prints its figures; the last line is one JSON object with all of the
    (time, in-sample mean one-cycle RMSE/max|F|); held-out validation with the 0.25 Hz tests out
    (`auto` ranking); cross-validation leaving out each whole frequency and each whole amplitude for
    `spencer` and for the best `auto` model.
-2. baseline: the same least-squares problem (same windows, start, bounds, parametrisation) solved with
-   the model ODE integrated by scipy solve_ivp (RK45, rtol 1e-6) and a 2-point finite-difference
-   least_squares, on the 1 A tests; time ratio baseline / pzdrig and both errors (scored alike on the
-   full-rate data with the same reference simulation).
+2. baseline: the same least-squares problem (same windows, weights, start, bounds, unit-box
+   parametrisation, max_nfev, tolerances and forward-difference step) solved with the model ODE
+   integrated by scipy solve_ivp (RK45, rtol 1e-6) and scipy's 2-point least_squares, on the 0 A and
+   1 A tests (8 tests, 2 levels, input-dependent parameters). pzdrig's local fit runs ``--repeats``
+   times (min and median), the baseline once; wall and CPU time (time.process_time: all threads of
+   this process) for both. Headline: the CPU-time ratio (insensitive to other processes on the
+   machine), the wall ratio next to it. Both fits are scored alike (one-cycle RMSE/max|F| on the
+   full-rate data with pzdrig's kernel), and each fit's own least-squares objective is printed;
+   verdict per model: CPU speed-up >= 20 and error and objective at most 1 % above the baseline's.
+   This part runs with a single-threaded OpenBLAS on both sides (OPENBLAS_NUM_THREADS=1 unless the
+   environment sets it; in the full run it is a sub-process): with the default thread pool the
+   tiny SVDs of scipy's trf (2000 x 11 Jacobians) cost 10-20 ms each on this shared 2-core machine.
 3. sample_logs (simulated PZD): c_eq(U) of the identified model against the simulator's
    `equivalent_damping_true`; skipped with a message when sample_logs or rig.sim is absent.
 
-Usage: python bench/identify.py [--quick]   (--quick: skip the cross-validation)
+Usage: python bench/identify.py [--quick] [--baseline-only] [--stepper-only]   (--quick: skip the
+cross-validation)
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import subprocess
 import sys
 import time
 from pathlib import Path
 
-import numpy as np
-from scipy.integrate import solve_ivp
-from scipy.optimize import least_squares
+if "--baseline-only" in sys.argv:  # before numpy loads OpenBLAS (see part 2 above)
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+from scipy.integrate import solve_ivp  # noqa: E402
+from scipy.optimize import least_squares  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -77,8 +91,18 @@ def real_data(quick: bool) -> dict:
 
 # ---- plain baseline: the model ODE in Python, integrated by solve_ivp ----
 
+BASELINE_SPEEDUP_GOAL = 20.0
+ERROR_TOLERANCE = 0.01  # "equal or better error": pzdrig's error at most 1 % (relative) above the baseline's
+
+
+def _clock() -> tuple[float, float]:
+    """(wall, CPU) time of this process in s; CPU time counts every thread (BLAS threads included)."""
+    return time.perf_counter(), time.process_time()
+
+
 def _baseline_force(model: DamperModel, values: dict, t: np.ndarray, x: np.ndarray, v: np.ndarray,
                     u: float) -> np.ndarray:
+    """The model force over one window, its ODE integrated by solve_ivp (RK45, rtol 1e-6, atol 1e-9)."""
     get = {s.name: model.with_values(values).base_value(s.name, u) for s in model.specs}
 
     def xv(tt):
@@ -109,43 +133,101 @@ def _baseline_force(model: DamperModel, values: dict, t: np.ndarray, x: np.ndarr
     return c1 * ydot + k1 * x + get["f0"]
 
 
-def baseline(max_nfev: int) -> dict:
-    tests = [t for t in prepare_dataset(load_manifest(MANIFEST)) if t.level == 1.0]
-    out = {}
-    print(f"== baseline (solve_ivp RK45 + least_squares 2-point) vs pzdrig, on the {len(tests)} tests at 1 A")
-    for name in ("bouc-wen", "spencer"):
-        model = DamperModel.create(name, data_scales(tests), [1.0], dependence={})
-        windows = build_windows(tests)
-        ours = Problem(model, windows)
-        per_level = {1.0: fit(name, tests, seed=0, de_maxiter=5).per_level[1.0]}
-        start = _global_start(model, per_level)  # the same start for both (a rough DE + local fit)
-        start = {k: v * (1.15 if model.spec(k).log else 1.0) for k, v in start.items()}
-        z0 = ours.unit_of(start)
+def _baseline_fit(model: DamperModel, ours: Problem, z0: np.ndarray, max_nfev: int, diff_step: float):
+    """scipy least_squares (trf, 2-point Jacobian) on the same windows, weights, unit box and start."""
+    calls = [0]
 
-        def base_resid(z, ours=ours, model=model, windows=windows):
-            vals = ours.values(z)
-            r = [(_baseline_force(model, vals, w.time_s, w.displacement_m, w.velocity_m_s, 1.0)[w.mask]
-                  - w.force_n[w.mask]) * w.weight for w in windows]
-            return np.nan_to_num(np.concatenate(r), nan=1.0)
+    def resid(z):
+        vals = ours.values(z)
+        r = []
+        for w in ours.windows:
+            calls[0] += 1
+            f = _baseline_force(model, vals, w.time_s, w.displacement_m, w.velocity_m_s, w.level)
+            r.append((f[w.mask] - w.force_n[w.mask]) * w.weight)
+        return np.nan_to_num(np.concatenate(r), nan=1.0, posinf=1.0, neginf=-1.0)
 
-        t0 = time.perf_counter()
-        res_b = least_squares(base_resid, z0, bounds=(0, 1), method="trf", max_nfev=max_nfev)
-        t_base = time.perf_counter() - t0
-        from identify.fitting import _least_squares, _set_substep_reference
+    wall0, cpu0 = _clock()
+    res = least_squares(resid, z0, bounds=(0, 1), method="trf", max_nfev=max_nfev, ftol=1e-8, xtol=1e-8,
+                        gtol=1e-8, diff_step=diff_step)
+    wall1, cpu1 = _clock()
+    return res, wall1 - wall0, cpu1 - cpu0, calls[0]
 
-        t0 = time.perf_counter()
+
+def _pzdrig_fit(model: DamperModel, ours: Problem, start: dict, z0: np.ndarray, max_nfev: int, repeats: int):
+    """pzdrig's own local fit (identify.fitting._least_squares), ``repeats`` times: (z, walls, cpus, sims)."""
+    from identify.fitting import _least_squares, _set_substep_reference
+
+    walls, cpus = [], []
+    z = z0
+    for _ in range(repeats):
+        ours.n_evals = 0
+        wall0, cpu0 = _clock()
         _set_substep_reference(model, start)
-        z_ours, _ = _least_squares(ours, z0, max_nfev=max_nfev)
-        t_ours = time.perf_counter() - t0
+        z, _ = _least_squares(ours, z0, max_nfev=max_nfev)
+        wall1, cpu1 = _clock()
+        walls.append(wall1 - wall0)
+        cpus.append(cpu1 - cpu0)
+    return z, np.array(walls), np.array(cpus), ours.n_evals
+
+
+def baseline(max_nfev: int, levels: tuple[float, ...] = (0.0, 1.0), repeats: int = 7,
+             diff_step: float = 1e-6) -> dict:
+    """pzdrig's local least-squares fit against the plain baseline on the same problem; both timed in
+    wall and CPU time, pzdrig ``repeats`` times (min, median); both scored alike."""
+    tests = [t for t in prepare_dataset(load_manifest(MANIFEST)) if t.level in levels]
+    blas = os.environ.get("OPENBLAS_NUM_THREADS", "default")
+    out: dict = {"tests": len(tests), "levels": list(levels), "max_nfev": max_nfev, "pzdrig_repeats": repeats,
+                 "openblas_num_threads": blas, "error_tolerance": ERROR_TOLERANCE,
+                 "speedup_goal": BASELINE_SPEEDUP_GOAL}
+    print(f"== baseline (solve_ivp RK45 rtol 1e-6 + least_squares trf 2-point, diff_step {diff_step:g}) vs "
+          f"pzdrig, {len(tests)} tests at input {', '.join(f'{u:g}' for u in levels)}; max_nfev {max_nfev}; "
+          f"OPENBLAS_NUM_THREADS={blas}")
+    for name in ("bouc-wen", "spencer"):
+        model = DamperModel.create(name, data_scales(tests), list(levels))
+        ours = Problem(model, build_windows(tests))
+        per_level = fit(name, tests, seed=0, de_maxiter=5).per_level
+        start = _global_start(model, per_level)  # the same start for both (a rough DE + local fit per level)
+        start = {p.name: start[p.name] * (1.15 if p.spec.log else 1.0) for p in model.free_params()}
+        z0 = ours.unit_of(start)
+        z_o, walls, cpus, sims_o = _pzdrig_fit(model, ours, start, z0, max_nfev, repeats)
+        res_b, wall_b, cpu_b, sims_b = _baseline_fit(model, ours, z0, max_nfev, diff_step)
+        # the baseline's parameters under pzdrig's kernel (its frozen sub-step rate as in pzdrig's fit)
+        from identify.fitting import _set_substep_reference
+
+        _set_substep_reference(model, start)
+        obj_o, obj_b_ref, obj_b = ours.cost(z_o), ours.cost(res_b.x), float(2 * res_b.cost)
+        model.substep_rate_ref = 0.0
+        err_o = evaluate(model.with_values(ours.values(z_o)), tests)[1][KEY]
         err_b = evaluate(model.with_values(ours.values(res_b.x)), tests)[1][KEY]
-        err_o = evaluate(model.with_values(ours.values(z_ours)), tests)[1][KEY]
-        obj_b, obj_o = float(2 * res_b.cost), ours.cost(z_ours)  # each fit's own least-squares objective
-        ratio = t_base / t_ours
-        out[name] = {"baseline_time_s": t_base, "pzdrig_time_s": t_ours, "speedup": ratio,
-                     "baseline_" + KEY: err_b, "pzdrig_" + KEY: err_o, "baseline_objective": obj_b,
-                     "pzdrig_objective": obj_o, "baseline_nfev": int(res_b.nfev)}
-        print(f"  {name:<9} baseline {t_base:7.2f} s ({res_b.nfev} evals) objective {obj_b:.5f} error {err_b:.4f} | "
-              f"pzdrig {t_ours:6.3f} s objective {obj_o:.5f} error {err_o:.4f} | speed-up x{ratio:.0f}")
+        cpu_med, wall_med = float(np.median(cpus)), float(np.median(walls))
+        speedup_cpu, speedup_wall = cpu_b / cpu_med, wall_b / wall_med
+        error_ok = err_o <= err_b * (1 + ERROR_TOLERANCE) and obj_o <= obj_b * (1 + ERROR_TOLERANCE)
+        passed = speedup_cpu >= BASELINE_SPEEDUP_GOAL and error_ok
+        out[name] = {
+            "n_params": len(z0), "baseline_cpu_s": cpu_b, "baseline_wall_s": wall_b,
+            "baseline_nfev": int(res_b.nfev), "baseline_njev": int(res_b.njev or 0), "baseline_simulations": sims_b,
+            "baseline_termination": res_b.message,
+            "pzdrig_cpu_s_min": float(cpus.min()), "pzdrig_cpu_s_median": cpu_med,
+            "pzdrig_wall_s_min": float(walls.min()), "pzdrig_wall_s_median": wall_med,
+            "pzdrig_simulations": sims_o, "speedup_cpu": speedup_cpu, "speedup_wall": speedup_wall,
+            "speedup_cpu_best": cpu_b / float(cpus.min()),
+            "speedup_cpu_per_simulation": (cpu_b / sims_b) / (cpu_med / sims_o),
+            "baseline_objective": obj_b, "baseline_objective_pzdrig_kernel": obj_b_ref, "pzdrig_objective": obj_o,
+            "baseline_" + KEY: err_b, "pzdrig_" + KEY: err_o, "error_ok": bool(error_ok), "pass": bool(passed)}
+        print(f"  {name} ({len(z0)} parameters)\n"
+              f"    baseline: CPU {cpu_b:7.2f} s  wall {wall_b:7.2f} s  ({res_b.nfev} evals + {res_b.njev} Jacobians, "
+              f"{sims_b} window simulations; stopped: {res_b.message})\n"
+              f"    pzdrig:   CPU min {cpus.min():.4f} median {cpu_med:.4f} s  wall min {walls.min():.4f} median "
+              f"{wall_med:.4f} s  ({repeats} runs, {sims_o} window simulations each)\n"
+              f"    speed-up: CPU x{speedup_cpu:.0f} (x{cpu_b / cpus.min():.0f} on the fastest run), wall x{speedup_wall:.0f}; "
+              f"CPU per window simulation {1e3 * cpu_b / sims_b:.1f} ms vs {1e3 * cpu_med / sims_o:.3f} ms "
+              f"(x{(cpu_b / sims_b) / (cpu_med / sims_o):.0f})\n"
+              f"    objective: pzdrig {obj_o:.5f}  baseline {obj_b:.5f} (its own solve_ivp; {obj_b_ref:.5f} "
+              f"under pzdrig's kernel)\n"
+              f"    one-cycle RMSE/max|F| (full rate, same scoring): pzdrig {err_o:.4f}  baseline {err_b:.4f}\n"
+              f"    verdict: {'PASS' if passed else 'FAIL'} (CPU speed-up {speedup_cpu:.0f} "
+              f"{'>=' if speedup_cpu >= BASELINE_SPEEDUP_GOAL else '<'} {BASELINE_SPEEDUP_GOAL:g}; error and objective "
+              f"{'within' if error_ok else 'NOT within'} +{100 * ERROR_TOLERANCE:g} % of the baseline's)")
     return out
 
 
@@ -215,17 +297,39 @@ def sample_logs() -> dict:
     return out
 
 
+def baseline_subprocess(args: argparse.Namespace) -> dict:
+    """Part 2 in a sub-process, so its OpenBLAS thread setting does not change the other parts."""
+    cmd = [sys.executable, str(Path(__file__).resolve()), "--baseline-only", "--repeats", str(args.repeats),
+           "--baseline-max-nfev", str(args.baseline_max_nfev), "--baseline-levels", args.baseline_levels,
+           "--baseline-diff-step", repr(args.baseline_diff_step)]
+    proc = subprocess.run(cmd, stdout=subprocess.PIPE, text=True, check=True)
+    lines = proc.stdout.strip().splitlines()
+    print("\n".join(lines[:-1]))
+    return json.loads(lines[-1])["baseline"]
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="skip the cross-validation")
     parser.add_argument("--baseline-max-nfev", type=int, default=40)
     parser.add_argument("--stepper-only", action="store_true", help="only the closed-loop stepper timing")
     parser.add_argument("--baseline-only", action="store_true", help="only the solve_ivp baseline comparison")
+    parser.add_argument("--repeats", type=int, default=7, help="runs of pzdrig's fit in the baseline comparison")
+    parser.add_argument("--baseline-diff-step", type=float, default=1e-6,
+                        help="the baseline's finite-difference step in the unit box (pzdrig's own step is 1e-6)")
+    parser.add_argument("--baseline-levels", default="0,1",
+                        help="input levels (A) of the real-data tests in the baseline comparison, comma-separated")
     args = parser.parse_args()
-    fit("spencer", prepare_dataset(load_manifest(MANIFEST))[:2], seed=0, de_maxiter=1)  # warm the numba cache
+    if MANIFEST.is_file():
+        fit("spencer", prepare_dataset(load_manifest(MANIFEST))[:2], seed=0, de_maxiter=1)  # warm the numba cache
     report: dict = {"bench": "identify"}
-    if args.baseline_only and MANIFEST.is_file():
-        report["baseline"] = baseline(args.baseline_max_nfev)
+    levels = tuple(float(u) for u in args.baseline_levels.split(","))
+    if args.baseline_only:
+        if MANIFEST.is_file():
+            report["baseline"] = baseline(args.baseline_max_nfev, levels, args.repeats, args.baseline_diff_step)
+        else:
+            print(f"== baseline: {MANIFEST} absent: skipped")
+            report["baseline"] = {"skipped": "real data absent"}
         print(json.dumps(report))
         return 0
     if args.stepper_only and MANIFEST.is_file():
@@ -242,7 +346,7 @@ def main() -> int:
         return 0
     if MANIFEST.is_file():
         report["real"] = real_data(args.quick)
-        report["baseline"] = baseline(args.baseline_max_nfev)
+        report["baseline"] = baseline_subprocess(args)
         import tempfile
 
         from identify.export import write_export

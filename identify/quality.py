@@ -74,7 +74,8 @@ def check_raw_record(record: TestRecord) -> list[str]:
 
 def quantisation_step(values: np.ndarray) -> float:
     """The signal's resolution: the smallest spacing of its distinct values (0 for fewer than 2),
-    ignoring float round-off (spacings below 1e-9 of the largest magnitude)."""
+    ignoring float round-off (spacings below 1e-9 of the largest magnitude). An upper bound of the
+    quantisation step when a fast signal skips levels everywhere (then the check is more lenient)."""
     levels = np.unique(values)
     spacing = np.diff(levels)
     spacing = spacing[spacing > 1e-9 * max(abs(levels[0]), abs(levels[-1]))]

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.optimize import differential_evolution, least_squares
+from threadpoolctl import threadpool_limits
 
 from identify.models import DamperModel, Scales
 from identify.preprocess import PreparedTest
@@ -129,7 +130,18 @@ def fit(model_name: str, tests: list[PreparedTest], seed: int = 0, dependence: d
         de_maxiter: int = 40, points_per_cycle: int = 200,
         progress: Callable[[float, str], None] | None = None) -> FitResult:
     """Fit ``model_name`` per level (DE on the top level, then least squares level by level, each
-    started from its neighbour), then one global model across all levels (least squares)."""
+    started from its neighbour), then one global model across all levels (least squares).
+
+    BLAS runs single-threaded during the fit: the Jacobians are a few thousand x tens, where a thread
+    pool costs more than it gains (an SVD took 20..130 ms instead of < 1 ms on 2 cores; same result)."""
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _fit(model_name, tests, seed, dependence, fixed, input_lag_s, de_popsize, de_maxiter,
+                    points_per_cycle, progress)
+
+
+def _fit(model_name: str, tests: list[PreparedTest], seed: int, dependence: dict[str, str] | None,
+         fixed: dict[str, float] | None, input_lag_s: float, de_popsize: int, de_maxiter: int,
+         points_per_cycle: int, progress: Callable[[float, str], None] | None) -> FitResult:
     started = time.perf_counter()
     report = progress or (lambda _f, _m: None)
     scales = data_scales(tests)
@@ -181,18 +193,18 @@ def _global_start(model: DamperModel, per_level: dict[float, dict[str, float]]) 
 
 
 def summarise(problem: Problem, z: np.ndarray, seed: int, fit_time_s: float) -> FitResult:
-    """Uncertainty from the Jacobian at the solution: cov = s^2 (J^T J)^-1, inflated by the AR(1)
-    factor (1 + rho) / (1 - rho) of the residuals (rho = lag-1 autocorrelation within tests)."""
+    """Uncertainty from the Jacobian at the solution: the sandwich covariance with a per-test AR(p)
+    model of the residuals (``identify.uncertainty.ar_sandwich_covariance``; s^2 (J^T J)^-1 for white
+    noise of equal level), so band-limited noise and tests at different sample rates are accounted for.
+    ``autocorr_factor`` is the median per-test long-run variance over variance of that noise model."""
+    from identify.uncertainty import ar_sandwich_covariance, window_offsets
+
     r = problem.residuals(z)
     jac = problem.jacobian(z)
     n, p = jac.shape
     cost = float(r @ r)
-    dof = max(n - p, 1)
-    s2 = cost / dof
-    rho = _lag1_autocorrelation(r, problem)
-    factor = max(1.0, (1 + rho) / (1 - rho)) if rho < 0.999 else 1e3
     jtj = jac.T @ jac
-    cov_z = np.linalg.pinv(jtj, rcond=1e-12) * s2 * factor
+    cov_z, factor = ar_sandwich_covariance(jac, r, window_offsets(problem.windows))
     se_z = np.sqrt(np.clip(np.diag(cov_z), 0.0, None))
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = cov_z / np.outer(se_z, se_z)
@@ -227,10 +239,7 @@ def summarise(problem: Problem, z: np.ndarray, seed: int, fit_time_s: float) -> 
 
 
 def _lag1_autocorrelation(r: np.ndarray, problem: Problem) -> float:
-    num = den = 0.0
-    offsets = np.cumsum([0] + [int(w.mask.sum()) for w in problem.windows])
-    for a, b in zip(offsets[:-1], offsets[1:], strict=True):
-        seg = r[a:b] - r[a:b].mean()
-        num += float(seg[1:] @ seg[:-1])
-        den += float(seg @ seg)
-    return num / den if den > 0 else 0.0
+    """Pooled lag-1 autocorrelation of the residuals within the test windows (diagnostic)."""
+    from identify.uncertainty import lag1_autocorrelation, window_offsets
+
+    return lag1_autocorrelation(r, window_offsets(problem.windows))

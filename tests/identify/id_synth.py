@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from scipy import signal
 
 from identify.models import DamperModel, Scales
 
@@ -21,16 +22,42 @@ def sine(amplitude_m: float, frequency_hz: float, cycles: float, points_per_cycl
     return t, amplitude_m * np.sin(w * t), amplitude_m * w * np.cos(w * t)
 
 
+def force_noise(rng: np.random.Generator, n: int, rms_n: float, sample_rate_hz: float,
+                corner_hz: float | None = None, order: int = 2) -> np.ndarray:
+    """Load-cell noise (N) of RMS ``rms_n``: white, or band-limited by a causal Butterworth low-pass of
+    ``order`` at ``corner_hz`` (order 1 = AR(1) at the sample rate), run in from 5 corner periods earlier."""
+    if corner_hz is None or corner_hz >= 0.49 * sample_rate_hz:
+        return rms_n * rng.standard_normal(n)
+    lead = int(np.ceil(5 * sample_rate_hz / corner_hz))
+    sos = signal.butter(order, corner_hz, fs=sample_rate_hz, output="sos")
+    coloured = signal.sosfilt(sos, rng.standard_normal(n + lead))[lead:]
+    return rms_n * coloured / np.sqrt(np.mean(coloured ** 2)) if n > 1 else rms_n * coloured
+
+
 def synthetic_tests(model: DamperModel, conditions, noise_frac: float = 0.01, seed: int = 0, cycles: float = 4.0,
-                    points_per_cycle: int = 400):
-    """[(name, t, x, v, F_noisy, u, amplitude, frequency)] for each (u, amplitude_m, frequency_hz)."""
+                    points_per_cycle: int = 400, noise_corner_hz: float | None = None, noise_order: int = 2,
+                    force_quantum_n: float = 0.0, displacement_quantum_m: float = 0.0, oversample: int = 1):
+    """[(name, t, x, v, F_noisy, u, amplitude, frequency)] for each (u, amplitude_m, frequency_hz).
+
+    Force noise: RMS ``noise_frac`` x max|F| per test, white or band-limited (``force_noise``), then the
+    force rounded to ``force_quantum_n`` and the displacement to ``displacement_quantum_m`` (the wire
+    resolution, e.g. 1 N and 0.01 mm in the DBC; 0 = none). ``oversample`` > 1 simulates the model that
+    many times finer and keeps every ``oversample``-th sample (closer to a continuous-time damper).
+    """
     rng = np.random.default_rng(seed)
     out = []
     for u, amp, freq in conditions:
-        t, x, v = sine(amp, freq, cycles, points_per_cycle)
+        t_fine, x_fine, v_fine = sine(amp, freq, cycles, points_per_cycle * oversample)
+        f = model.simulate(t_fine, x_fine, v_fine, np.full_like(t_fine, u))[::oversample]
+        t, x, v = t_fine[::oversample], x_fine[::oversample], v_fine[::oversample]
         uu = np.full_like(t, u)
-        f = model.simulate(t, x, v, uu)
-        f_noisy = f + noise_frac * np.max(np.abs(f)) * rng.standard_normal(len(t))
+        noise = force_noise(rng, len(t), noise_frac * np.max(np.abs(f)), points_per_cycle * freq,
+                            noise_corner_hz, noise_order)
+        f_noisy = f + noise
+        if force_quantum_n > 0:
+            f_noisy = force_quantum_n * np.round(f_noisy / force_quantum_n)
+        if displacement_quantum_m > 0:
+            x = displacement_quantum_m * np.round(x / displacement_quantum_m)
         out.append((f"u{u:g}_{amp * 1e3:g}mm_{freq:g}Hz", t, x, v, f_noisy, uu, amp, freq))
     return out
 

@@ -15,9 +15,10 @@ from functools import cache
 
 import numpy as np
 import pytest
-from id_synth import SCALES, synthetic_tests
+from id_synth import SCALES, force_noise, synthetic_tests
 from scipy import stats
 
+from identify import uncertainty
 from identify.dataset import TestRecord
 from identify.fitting import FitResult, fit
 from identify.models import DamperModel
@@ -54,6 +55,7 @@ NOISE = {
     "realistic+x": {"noise_frac": 0.01, "noise_corner_hz": 30.0, "noise_order": 2, "force_quantum_n": 1.0,
                     "oversample": 4, "displacement_quantum_m": 1e-5},
     "ar1": {"noise_frac": 0.01, "noise_corner_hz": 30.0, "noise_order": 1},
+    "white_clean": {"noise_frac": 0.0},
 }
 FIT_KWARGS = {"seed": 3, "de_popsize": 8, "de_maxiter": 30}
 CONDITIONS = [(u, amp, freq) for u in (0.0, 1.0) for amp, freq in ((0.01, 1.0), (0.005, 3.0))]
@@ -73,7 +75,7 @@ def _prepared(model: DamperModel, seed: int, scenario: str):
 def _true_model(name: str) -> DamperModel:
     dependence, true = TRUE[name]
     model = DamperModel.create(name, SCALES, [0.0, 1.0], dependence=dependence)
-    model.values = dict(true)
+    model.values = {**model.values, **true}
     return model
 
 
@@ -146,3 +148,52 @@ def test_intervals_calibrated_over_noise_draws():
     assert 0.88 <= coverage <= 0.99, f"coverage of the 95 % intervals {coverage:.3f} over {len(inside)}"
     assert 0.75 <= rms_z <= 1.33, f"RMS standardised error {rms_z:.2f} (1 if the se are right)"
     assert not problems, "; ".join(problems)
+
+
+def test_ar_sandwich_covariance_matches_monte_carlo_of_a_linear_fit():
+    """The estimator alone, on a linear least-squares fit with known regressors: two segments of 400
+    samples (2 cycles at 200 per cycle), the noise band-limited (2nd order, 30 Hz) at 200 and at
+    600 samples/s, RMS 1 and 3. Over 400 draws the mean estimated variance of every coefficient
+    matches the empirical variance (sd ratio 0.85..1.15, measured 0.99..1.08; Monte-Carlo error about
+    4 %), while the plain s^2 (J^T J)^-1 and the former pooled AR(1) factor are each off by more than
+    1.5x for some coefficient (measured 0.78..4.1 and 0.15..0.79): the check is sensitive."""
+    rng = np.random.default_rng(12345)
+    n = 400
+    t = np.arange(n) / 200.0
+    w = 2 * np.pi * t
+    block = np.column_stack([np.cos(w), np.sin(w), np.sign(np.cos(w)), np.cos(3 * w)])
+    zero = np.zeros_like(block)
+    # coefficients: an offset shared by both segments, then 4 regressors per segment
+    jac = np.vstack([np.column_stack([np.ones(n), block, zero]), np.column_stack([np.ones(n), zero, block])])
+    offsets = np.array([0, n, 2 * n])
+    estimates, classical, sandwich, pooled_ar1 = [], [], [], []
+    for _ in range(400):
+        noise = np.concatenate([force_noise(rng, 2 * n, 1.0, 400.0, 30.0)[1::2],
+                                force_noise(rng, 2 * n, 3.0, 1200.0, 30.0)[1::2]])
+        beta, *_ = np.linalg.lstsq(jac, noise, rcond=None)
+        r = noise - jac @ beta
+        estimates.append(beta)
+        classical.append(np.diag(np.linalg.inv(jac.T @ jac)) * (r @ r) / (len(r) - jac.shape[1]))
+        sandwich.append(np.diag(uncertainty.ar_sandwich_covariance(jac, r, offsets)[0]))
+        pooled_ar1.append(np.diag(uncertainty.ar1_covariance(jac, r, offsets)[0]))
+    empirical = np.var(np.array(estimates), axis=0)
+    ratio = np.sqrt(empirical / np.mean(sandwich, axis=0))
+    assert np.all((ratio > 0.85) & (ratio < 1.15)), f"empirical sd / estimated sd: {np.round(ratio, 3)}"
+    for other in (classical, pooled_ar1):
+        off = np.sqrt(empirical / np.mean(other, axis=0))
+        assert np.any((off > 1.5) | (off < 1 / 1.5)), np.round(off, 3)
+
+
+@pytest.mark.xfail(strict=True, reason="known bias: spencer's y branch relaxes with (c0 + c1)/k0 = 40 s here, "
+                   "so the one simulated warm-up cycle does not forget the fit's initial y = x; f0 absorbs "
+                   "k0 (y - y_true). Needs a steady-state initial y in identify/problem.py (not this area).")
+def test_spencer_noise_free_fit_recovers_f0():
+    """Noise-free data: the spencer fit's f0 within 0.25 standard errors (of a 1 % white-noise fit) of
+    the truth. Deterministic; fails today by about 0.7 se (bench/identify_coverage.py, README)."""
+    dependence, true = TRUE["spencer"]
+    model = _true_model("spencer")
+    clean = fit("spencer", _prepared(model, 0, "white_clean"), dependence=dependence, **FIT_KWARGS)
+    noisy, _z, _n = _fit("spencer", SEEDS[0], "white")
+    f0 = next(e for e in clean.estimates if e.name == "f0").value
+    se = next(e for e in noisy.estimates if e.name == "f0").stderr
+    assert abs(f0 - true["f0"]) < 0.25 * se, f"noise-free f0 {f0:.4f} N vs {true['f0']} N, se {se:.3g} N"

@@ -73,17 +73,23 @@ def _prepared(model: DamperModel, seed: int, scenario: str):
 
 
 def _true_model(name: str) -> DamperModel:
+    """The model with TRUE's values; a free parameter TRUE does not list keeps its default value."""
     dependence, true = TRUE[name]
     model = DamperModel.create(name, SCALES, [0.0, 1.0], dependence=dependence)
     model.values = {**model.values, **true}
     return model
 
 
+def _true_values(name: str) -> dict[str, float]:
+    return dict(_true_model(name).values)
+
+
 @cache
 def _fit(name: str, seed: int, scenario: str = "realistic") -> tuple[FitResult, dict[str, float], int]:
     """The fit of one noise draw, the standardised errors (fitted - true) / se in the fit variable (the
     scale on which the 95 % intervals are built; log for scale parameters) and the number of tests."""
-    dependence, true = TRUE[name]
+    dependence, _listed = TRUE[name]
+    true = _true_values(name)
     tests = _prepared(_true_model(name), seed, scenario)
     result = fit(name, tests, dependence=dependence, **FIT_KWARGS)
     est = {e.name: e for e in result.estimates}
@@ -102,7 +108,7 @@ def test_parameters_recovered_within_confidence_intervals(name):
     estimator fails this joint check with probability <= 1 % per model. (All P inside the plain 95 %
     intervals would fail half the time for P = 14: 0.95^14 = 0.49; the 95 % intervals themselves are
     checked over several draws in ``test_intervals_calibrated_over_noise_draws``.)"""
-    _dependence, true = TRUE[name]
+    true = _true_values(name)
     result, z_scores, n_tests = _fit(name, SEEDS[0])
     assert {e.name for e in result.estimates} == set(true)
     z_crit = stats.norm.ppf(1 - FAMILY_LEVEL / (2 * len(true)))
@@ -120,14 +126,15 @@ def test_parameters_recovered_within_confidence_intervals(name):
 
 def test_intervals_calibrated_over_noise_draws():
     """Over len(SEEDS) realistic draws and all models: the 95 % intervals cover the true value in
-    >= 88 % of all (parameter, draw) pairs (expected 95 %; 392 pairs) and in <= 99 % (wide intervals
-    would cover all); no parameter is systematically off (its mean of z^2 over the draws, chi^2_K / K
-    if calibrated, below the 0.1 % point: <= 5 % family-wise over the 49 parameters); the pooled
+    >= 88 % of all (parameter, draw) pairs (expected 95 %; 49 parameters x 8 draws = 392 pairs) and
+    in <= 99 % (wide intervals would cover all); no parameter is systematically off (its mean of z^2
+    over the draws, chi^2_K / K if calibrated, below the 0.1 % point: <= 5 % family-wise over the 49); the pooled
     RMS of z is 0.75..1.33 (interval width right within a third); and the intervals are narrow
     (median half-width below 10 % of the value for every model; measured 0.25 % viscous .. 5.6 %
     spencer-scaled)."""
     inside, z_all, problems = [], [], []
-    for name, (_dependence, true) in TRUE.items():
+    for name in TRUE:
+        true = _true_values(name)
         per_param = {p: [] for p in true}
         widths = []
         for seed in SEEDS:
@@ -135,7 +142,8 @@ def test_intervals_calibrated_over_noise_draws():
             for e in result.estimates:
                 per_param[e.name].append(z_scores[e.name])
                 inside.append(e.ci95[0] <= true[e.name] <= e.ci95[1])
-                widths.append(0.5 * (e.ci95[1] - e.ci95[0]) / abs(true[e.name]))
+                if true[e.name] != 0.0:  # relative width (a parameter whose true value is 0 has none)
+                    widths.append(0.5 * (e.ci95[1] - e.ci95[0]) / abs(true[e.name]))
         limit = stats.chi2.ppf(1 - 0.001, len(SEEDS)) / len(SEEDS)
         for p, zs in per_param.items():
             z_all += zs

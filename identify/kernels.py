@@ -14,8 +14,9 @@ The coefficient vector ``coeffs`` (float64) holds the model and its input-depend
         [kind, n, knots[8], values[8]]  kind 0 constant (values[0]), 1 polynomial in u
         (values = c0, c1, c2), 2 piecewise-linear over knots (clamped outside)
 
-The state vector (``make_state()``, float64[10]): [initialised, x_prev, v_prev, u_eff, y, z, X, V, F_lag,
-F_raw] (spencer-scaled only: X, V running stroke and velocity amplitude; F_lag, F_raw the lagged and the
+The state vector (``make_state()``, float64[14]): [initialised, x_prev, v_prev, u_eff, y, z, X, V, F_lag,
+F_raw, direction, x_extreme, v_max, x_extreme_prev] (spencer-scaled only from X on: X, V the stroke and
+velocity amplitude of the last half-cycle (``track_amplitudes``); F_lag, F_raw the lagged and the
 unlagged force of the previous step).
 The hysteretic variable z is normalised to [-1, 1] (Bouc-Wen with beta + gamma = A). For n = 1 and 2 the z
 update is the exact flow over the displacement increment (tanh/tan), otherwise backward Euler; the
@@ -30,7 +31,8 @@ from numba import njit
 HEADER = 8
 BLOCK = 18
 MAX_KNOTS = 8
-STATE_SIZE = 10
+STATE_SIZE = 14
+REVERSAL_FRACTION = 0.02  # a half-cycle ends once x retreats 2 % of the stroke amplitude from its extreme
 MODEL_IDS = {"viscous": 0, "bingham": 1, "tanh": 2, "bouc-wen": 3, "spencer": 4, "spencer-scaled": 5}
 
 
@@ -191,6 +193,40 @@ def z_step(z0, ds, big_a, gamma_frac, n):
 
 
 @njit(cache=True)
+def track_amplitudes(state, x_m, v_m_s):
+    """Update the stroke amplitude X (state[6], m) and velocity amplitude V (state[7], m/s) of the last
+    completed half-cycle: X = half the travel between the last two displacement extremes, V = the largest
+    |v| in that half-cycle. A half-cycle ends when x has retreated REVERSAL_FRACTION x X (at least 1 um)
+    from its extreme, so that noise around a reversal does not end it. state[10] direction of travel
+    (+-1; +-2 once a previous extreme is known; 0 before any motion), state[11] the extreme of this
+    half-cycle so far, state[12] the largest |v| since the last reversal, state[13] the previous extreme."""
+    direction = state[10]
+    speed = abs(v_m_s)
+    sense = 1.0 if direction > 0.0 else -1.0
+    if direction == 0.0:
+        if x_m != state[11]:
+            state[10] = 1.0 if x_m > state[11] else -1.0
+            state[11] = x_m
+        state[12] = max(state[12], speed)
+    elif sense * (x_m - state[11]) >= 0.0:
+        state[11] = x_m
+        state[12] = max(state[12], speed)
+    elif sense * (state[11] - x_m) > max(REVERSAL_FRACTION * state[6], 1e-6):
+        if abs(direction) > 1.5:
+            state[6] = 0.5 * abs(state[11] - state[13])
+            state[7] = state[12]
+        else:  # the first stroke from rest: no previous extreme, so X from the centre
+            state[6] = max(state[6], abs(state[11]))
+            state[7] = max(state[7], state[12])
+        state[13] = state[11]
+        state[10] = -2.0 * sense
+        state[11] = x_m
+        state[12] = speed
+    else:
+        state[12] = max(state[12], speed)
+
+
+@njit(cache=True)
 def step(state, coeffs, x_m, v_m_s, u, dt_s):
     """Advance the model by dt_s to the new sample (x_m, v_m_s, u) and return the force (N).
 
@@ -205,10 +241,8 @@ def step(state, coeffs, x_m, v_m_s, u, dt_s):
         state[3] = u
         state[4] = x_m
         state[5] = 0.0
-        state[6] = 0.0
-        state[7] = 0.0
-        state[8] = 0.0
-        state[9] = 0.0
+        state[6:] = 0.0
+        state[11] = x_m
         dt_s = 0.0
     x0 = state[1]
     v0 = state[2]
@@ -255,13 +289,9 @@ def step(state, coeffs, x_m, v_m_s, u, dt_s):
         n = param(coeffs, 7, u_eff)
         f0 = param(coeffs, 8, u_eff)
         if model == 5:
-            # spencer-scaled: parameters scale with the running stroke X and velocity amplitude V,
-            # X = |x| at the last velocity reversal, V = |v| at the last mid-stroke (x = 0) crossing,
-            # each at least the current |x|, |v| (so the first stroke from rest is covered)
-            if v_m_s * v0 < 0.0 or (v_m_s == 0.0 and v0 != 0.0):
-                state[6] = abs(x_m)
-            if x_m * x0 < 0.0 or (x_m == 0.0 and x0 != 0.0):
-                state[7] = abs(v_m_s)
+            # spencer-scaled: parameters scale with the running stroke amplitude X and velocity amplitude V
+            # of the last half-cycle (see track_amplitudes); the current |x|, |v| cover the first stroke
+            track_amplitudes(state, x_m, v_m_s)
             amp = max(state[6], abs(x_m), 1e-9)
             v_amp = max(state[7], abs(v_m_s), 1e-9)
             v_rel = param(coeffs, 11, u_eff) / v_amp
@@ -269,9 +299,15 @@ def step(state, coeffs, x_m, v_m_s, u, dt_s):
             c1 *= v_rel ** param(coeffs, 9, u_eff)
             c0 *= v_rel ** param(coeffs, 14, u_eff)
             x_rel = param(coeffs, 12, u_eff) / amp
-            alpha_a_scale = v_rel ** param(coeffs, 13, u_eff) * x_rel ** param(coeffs, 10, u_eff)
+            # direction-dependent pre-yield slope (the two chambers differ): A (1 + a_dir d), d = +-1 the
+            # direction of travel from the tracker (robust to velocity noise around a reversal)
+            travel = state[10]
+            a_dir_scale = 1.0
+            if travel != 0.0:
+                a_dir_scale = 1.0 + param(coeffs, 20, u_eff) * (1.0 if travel > 0.0 else -1.0)
+            alpha_a_scale = v_rel ** param(coeffs, 13, u_eff) * x_rel ** param(coeffs, 10, u_eff) * a_dir_scale
             alpha *= v_rel ** param(coeffs, 13, u_eff)
-            big_a *= x_rel ** param(coeffs, 10, u_eff)
+            big_a *= x_rel ** param(coeffs, 10, u_eff) * a_dir_scale
             k_scale = x_rel ** param(coeffs, 15, u_eff)
             k0 *= k_scale
             k1 *= k_scale
@@ -279,6 +315,7 @@ def step(state, coeffs, x_m, v_m_s, u, dt_s):
             rate_scale = max(alpha_a_scale, k_scale) * c_unscaled / (c0 + c1)
         else:
             rate_scale = 1.0
+            x_rel = 1.0
         csum = c0 + c1
         # sub-steps keep h * (k0 + alpha A) / (c0 + c1) (the y-branch rate) below the criterion
         rate = coeffs[5] * rate_scale if coeffs[5] > 0.0 else (k0 + alpha * big_a) / csum
@@ -314,6 +351,10 @@ def step(state, coeffs, x_m, v_m_s, u, dt_s):
         ydot = (alpha * z + c0 * v_m_s + k0 * (x_m - y)) / csum
         force = c1 * ydot + k1 * x_m + f0
         if model == 5:
+            # position-dependent force scale along the stroke, different on the two branches (z = +-1):
+            # c1 ydot (1 - (kappa_x + kappa_z z) x (x_ref / X)^q_kappa)
+            tilt = (param(coeffs, 17, u_eff) + param(coeffs, 18, u_eff) * z) * x_m
+            force -= c1 * ydot * tilt * x_rel ** param(coeffs, 19, u_eff)
             # force lag (first order, time constant tau_f(u)): exact for a force linear over the step
             raw = force
             tau_f = param(coeffs, 16, u_eff)
@@ -323,6 +364,9 @@ def step(state, coeffs, x_m, v_m_s, u, dt_s):
                          + (raw - state[9]) * (1.0 - tau_f / dt_s * (1.0 - e)))
             state[8] = force
             state[9] = raw
+            # inertia of the fluid and moving parts: m_eff dv/dt (finite difference over the step)
+            if dt_s > 0.0:
+                force += param(coeffs, 21, u_eff) * (v_m_s - v0) / dt_s
     state[1] = x_m
     state[2] = v_m_s
     state[3] = u_eff

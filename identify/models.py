@@ -23,13 +23,18 @@ gamma = g A, so that beta + gamma = A):
   with a first-order lag tau on the control input.
 - spencer-scaled: spencer whose parameters scale with the running stroke X and velocity amplitude V
   (amplitude/frequency-dependent parameters as in e.g. Qian et al. 2024, Actuators 13:297):
-  A (x_ref/X)^q_A, c1 (v_ref/V)^p_c1, c0 (v_ref/V)^p_c0, alpha (v_ref/V)^p_alpha, k0, k1 (x_ref/X)^q_k,
-  plus a first-order force lag tau_f(u) (the MR "force lag"). Defaults q_A = p_c0 = 1, q_k = 0, n = 2
-  fixed; p_c1, p_alpha, tau_f fitted (with p_c1 = 1, p_alpha = 0 and no stiffness or lag the loop shape
-  is self-similar in (x/X, v/V)). X = |x| at the last
-  velocity reversal, V = |v| at the last mid-stroke crossing (causal, kept in the kernel state); the
-  motion must be centred (x = 0 mid-stroke) and roughly periodic for these to mean stroke and velocity
-  amplitude.
+  A (x_ref/X)^q_A (1 + a_dir d), c1 (v_ref/V)^p_c1, c0 (v_ref/V)^p_c0, alpha (v_ref/V)^p_alpha,
+  k0, k1 (x_ref/X)^q_k, with d = +-1 the direction of travel; the hysteretic force c1 dy/dt is tilted
+  along the stroke by (1 - (kappa_x + kappa_z z) x (x_ref/X)^q_kappa) (the force level changes along
+  the stroke, differently on the two branches); then a first-order force lag tau_f(u) (the MR "force
+  lag") and an optional inertia term m_eff dv/dt. Defaults: q_A = p_c0 = 1, q_k = q_kappa = 0,
+  m_eff = 0, n = 2 fixed; p_c1, p_alpha, kappa_x, kappa_z, a_dir constant and tau_f piecewise, fitted
+  (with p_c1 = 1, p_alpha = 0 and no stiffness, tilt, asymmetry or lag the loop shape is self-similar
+  in (x/X, v/V)). X is half the travel between the last two displacement extremes and V the largest
+  |v| in that half-cycle, tracked causally in the kernel state (``kernels.track_amplitudes``); they
+  mean stroke and velocity amplitude for roughly periodic motion, and the last half-cycle's on a road.
+  m_eff is fixed at 0 by default: only fast tests identify it (fitted 8.9 kg on all UTFSM tests, but
+  without the 3 Hz tests it is unconstrained and the 3 Hz prediction error doubles).
 """
 
 from __future__ import annotations
@@ -46,7 +51,7 @@ MODEL_NAMES = ("viscous", "bingham", "tanh", "bouc-wen", "spencer", "spencer-sca
 
 # fixed parameters when none are given (spencer-scaled: the self-similar scaling, see base_params)
 DEFAULT_FIXED = {"bouc-wen": {"n": 1.0}, "spencer": {"n": 1.0},
-                 "spencer-scaled": {"n": 2.0, "q_A": 1.0, "p_c0": 1.0, "q_k": 0.0}}
+                 "spencer-scaled": {"n": 2.0, "q_A": 1.0, "p_c0": 1.0, "q_k": 0.0, "q_kappa": 0.0, "m_eff": 0.0}}
 
 
 # spencer-scaled: alpha, c0, c1, A, k0, k1 are the values at stroke X = x_ref and velocity amplitude V = v_ref
@@ -117,7 +122,17 @@ def base_params(model: str, s: Scales) -> list[ParamSpec]:
                     ParamSpec("p_alpha", "1", -1.0, 1.0, 0.0, False, "exponent: alpha ~ (v_ref / V)^p_alpha"),
                     ParamSpec("p_c0", "1", -1.0, 2.0, 0.0, False, "exponent: c0 ~ (v_ref / V)^p_c0"),
                     ParamSpec("q_k", "1", 0.0, 2.0, 0.0, False, "exponent: k0, k1 ~ (x_ref / X)^q_k"),
-                    ParamSpec("tau_f", "s", 0.0, 0.05, 0.002, False, "force lag time constant (first order)")]
+                    ParamSpec("tau_f", "s", 0.0, 0.05, 0.002, False, "force lag time constant (first order)"),
+                    ParamSpec("kappa_x", "1/m", -0.5 / x, 0.5 / x, 0.0, False,
+                              "force tilt along the stroke: force x (1 - (kappa_x + kappa_z z) x)"),
+                    ParamSpec("kappa_z", "1/m", -0.5 / x, 0.5 / x, 0.0, False,
+                              "branch-dependent part of the tilt (z = +1 rising, -1 falling branch)"),
+                    ParamSpec("q_kappa", "1", 0.0, 1.0, 0.0, False,
+                              "exponent: tilt ~ (x_ref / X)^q_kappa (1: the tilt scales with the stroke)"),
+                    ParamSpec("a_dir", "1", -0.8, 0.8, 0.0, False,
+                              "direction asymmetry of A: A (1 + a_dir) rising, A (1 - a_dir) falling stroke"),
+                    ParamSpec("m_eff", "kg", -2 * f * x / v ** 2, 2 * f * x / v ** 2, 0.0, False,
+                              "effective mass (fluid in the bypass, moving parts): m_eff dv/dt")]
         return out
     raise ValueError(f"unknown model '{model}' (choose from {MODEL_NAMES})")
 

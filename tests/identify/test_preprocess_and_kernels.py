@@ -119,7 +119,7 @@ def test_spencer_scaled_is_self_similar_in_stroke_and_frequency():
     """With A ~ 1/X, c0, c1 ~ 1/V (p_c1 = 1), no stiffness and no force lag, the force over a cycle is the same
     function of phase for any stroke X and frequency; plain spencer is not."""
     values = {"alpha": 500.0, "c0": 3000.0, "k0": 0.0, "c1": 40000.0, "k1": 0.0, "A": 2000.0, "gamma_frac": 0.6,
-              "f0": 0.0, "p_c1": 1.0, "p_alpha": 0.0, "tau_f": 0.0}
+              "f0": 0.0, "p_c1": 1.0, "p_alpha": 0.0, "tau_f": 0.0, "kappa_x": 0.0, "kappa_z": 0.0, "a_dir": 0.0}
     cycles = {}
     for name in ("spencer-scaled", "spencer"):
         model = DamperModel.create(name, SCALES, [1.0], dependence={})
@@ -140,3 +140,22 @@ def test_hysteretic_model_stiffness_bounded_non_negative(name, stiffness):
     model = DamperModel.create(name, SCALES, [0.0, 1.0])
     for k in stiffness:
         assert model.spec(k).lo == 0.0 and model.spec(k).hi > 0.0
+
+
+def test_amplitude_tracker_gives_stroke_and_velocity_amplitude_despite_noise():
+    """X and V of the last half-cycle: half the travel between extremes and the largest |v|, with
+    velocity noise and a displacement offset; noise around a reversal does not end a half-cycle."""
+    rng = np.random.default_rng(4)
+    for amp, freq in ((0.025, 0.1), (0.005, 3.0)):
+        t, x, v = sine(amp, freq, cycles=3, points_per_cycle=2000)
+        x = x + 0.003 + 2e-6 * rng.standard_normal(len(t))  # offset + 2 um noise (chatters at reversals)
+        v_noisy = v + 0.01 * amp * 2 * np.pi * freq * rng.standard_normal(len(t))
+        state = kernels.make_state()
+        reversals = 0
+        for i in range(len(t)):
+            before = state[10]
+            kernels.track_amplitudes(state, x[i], v_noisy[i])
+            reversals += before != 0.0 and np.sign(state[10]) != np.sign(before)
+        assert reversals == 6  # 3 cycles from mid-stroke: 6 reversals, no extra ones from the noise
+        assert state[6] == pytest.approx(amp, rel=2e-3)
+        assert state[7] == pytest.approx(amp * 2 * np.pi * freq, rel=0.04)

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.linalg import solve_toeplitz
-from scipy.signal import fftconvolve
+from scipy.signal import fftconvolve, lfilter, lfiltic
 
 AR_ORDER_MAX = 8
 RHO_MAX = 0.999  # lag-1 autocorrelation above this is treated as a unit root (factor capped)
@@ -133,8 +133,12 @@ def ar_autocovariance(phi: np.ndarray, sample_gamma: np.ndarray, n: int) -> np.n
     p = len(phi)
     gamma = np.zeros(n)
     gamma[:min(p + 1, n)] = sample_gamma[:min(p + 1, n)]
-    for k in range(p + 1, n):
-        gamma[k] = phi @ gamma[k - p:k][::-1]
+    if p == 0 or n <= p + 1:
+        return gamma
+    # the recursion is the AR filter run on zero input from the state gamma_p, ..., gamma_1
+    denominator = np.concatenate([[1.0], -phi])
+    state = lfiltic([1.0], denominator, gamma[p:0:-1])
+    gamma[p + 1:] = lfilter([1.0], denominator, np.zeros(n - p - 1), zi=state)[0]
     return gamma
 
 

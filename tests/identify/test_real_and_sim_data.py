@@ -41,9 +41,11 @@ def test_spencer_scaled_beats_spencer_on_held_out_frequency(mr_damper_manifest):
                                 holdout=("frequency", 0.25), make_plots=False)
     held = scaled.heldout["mean"]["one_cycle_rmse_over_max"]
     assert len(scaled.heldout["per_test"]) == 5
-    assert held < 0.085  # measured 0.075 (spencer: 0.094); the goal 0.05 is not reached
-    assert scaled.mean_metrics["one_cycle_rmse_over_max"] < 0.06  # fitted tests (fit of all 20: 0.050)
-    assert scaled.heldout["mean"]["r2"] > 0.98
+    # measured 0.066 (spencer: 0.094; model-free floor of this fold, bench/identify_floor.py: 0.050);
+    # the goal 0.05 is not reached
+    assert held < 0.072
+    assert scaled.mean_metrics["one_cycle_rmse_over_max"] < 0.045  # fitted tests: 0.038 (all 20: 0.0435)
+    assert scaled.heldout["mean"]["r2"] > 0.99
     exp = scaled.controller_export
     assert exp["u_at_c_min"] == 0.0 and exp["u_at_c_max"] == 1.0 and exp["inverse_map"]["direction"] == "increasing"
     assert not any("negative stiffness" in w for w in exp["warnings"])

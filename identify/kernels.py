@@ -385,3 +385,21 @@ def simulate_records(coeffs, time_s, x_m, v_m_s, u, starts, out):
             dt = time_s[i] - time_s[i - 1] if i > starts[r] else 0.0
             out[i] = step(state, coeffs, x_m[i], v_m_s[i], u[i], dt)
     return out
+
+
+PREFIX_SUBSTEP_FACTOR = 16.0  # looser sub-step criterion for the unscored history before a fit window
+
+
+@njit(cache=True)
+def simulate_window(coeffs, time_s, x_m, v_m_s, u, n_prefix, out):
+    """One record from a fresh state, its first ``n_prefix`` samples (the history before a fit window,
+    not scored) with a PREFIX_SUBSTEP_FACTOR x looser sub-step criterion: the trapezoidal y branch and
+    the exact z flow stay stable with long steps and the slow state (Spencer's y relaxes over
+    (c0 + c1)/k0) is followed; the fast transients that coarse steps leave die out in the warm-up cycle."""
+    coarse = coeffs.copy()
+    coarse[3] *= PREFIX_SUBSTEP_FACTOR
+    state = np.zeros(STATE_SIZE)
+    for i in range(len(time_s)):
+        dt = time_s[i] - time_s[i - 1] if i > 0 else 0.0
+        out[i] = step(state, coarse if i < n_prefix else coeffs, x_m[i], v_m_s[i], u[i], dt)
+    return out

@@ -30,11 +30,22 @@ class Window:
     force_n: np.ndarray
     mask: np.ndarray
     weight: float
+    n_prefix: int = 0  # leading samples of the history before the warm-up (coarse steps, not scored)
+
+
+PREFIX_POINTS_PER_CYCLE = 20  # resolution of the record before the warm-up cycle (simulated, not scored)
 
 
 def build_windows(tests: list[PreparedTest], points_per_cycle: int = 200, eval_cycles: int = 2,
                   warmup_cycles: int = 1) -> list[Window]:
-    """The last ``eval_cycles`` steady cycles of each test (+ warm-up before them), decimated."""
+    """The last ``eval_cycles`` steady cycles of each test (+ warm-up before them), decimated.
+
+    Each window is simulated from the record's first sample, as ``validation.predict`` does, so that
+    the fit sees the same history as the prediction (a Spencer y branch relaxes over (c0 + c1)/k0,
+    tens of seconds, and would otherwise remember the window's initial y = x): the part before the
+    warm-up cycles at ``PREFIX_POINTS_PER_CYCLE`` points per cycle (the kernels sub-step inside a step),
+    the warm-up and scored cycles at ``points_per_cycle`` (``kernels.simulate_window``: the prefix with
+    a looser sub-step criterion)."""
     windows = []
     for index, test in enumerate(tests):
         eval_ks = test.steady[-eval_cycles:]
@@ -44,13 +55,15 @@ def build_windows(tests: list[PreparedTest], points_per_cycle: int = 200, eval_c
         i1 = int(test.cycle_starts[eval_ks[-1] + 1])
         per_cycle = (i1 - i_eval) / len(eval_ks)
         dec = max(1, int(round(per_cycle / points_per_cycle)))
-        idx = np.arange(i0, i1, dec)
+        prefix_dec = max(dec, int(round(per_cycle / PREFIX_POINTS_PER_CYCLE)))
+        prefix = np.arange(0, i0, prefix_dec)
+        idx = np.concatenate([prefix, np.arange(i0, i1, dec)])
         mask = idx >= i_eval
         f = test.force_n[idx]
         scale = max(float(np.max(np.abs(f[mask]))), 1e-9)
         windows.append(Window(index, test.level, test.time_s[idx].copy(), test.displacement_m[idx].copy(),
                               test.velocity_m_s[idx].copy(), test.input_u[idx].copy(), f.copy(), mask,
-                              1.0 / (scale * np.sqrt(mask.sum()))))
+                              1.0 / (scale * np.sqrt(mask.sum())), len(prefix)))
     return windows
 
 
@@ -107,8 +120,7 @@ class Problem:
 
     def simulate_window(self, coeffs: np.ndarray, w: Window) -> np.ndarray:
         out = np.empty_like(w.time_s)
-        kernels.simulate_records(coeffs, w.time_s, w.displacement_m, w.velocity_m_s, w.input_u,
-                                 np.array([0, len(w.time_s)]), out)
+        kernels.simulate_window(coeffs, w.time_s, w.displacement_m, w.velocity_m_s, w.input_u, w.n_prefix, out)
         self.n_evals += 1
         return out
 

@@ -32,7 +32,7 @@ def fit_report(result: FitResult, input_name: str = "input", input_unit: str = "
              f"    reduced chi-square = {_fmt(result.cost / max(result.n_residuals - result.n_params, 1))}",
              f"    Akaike info crit   = {result.aic:.2f}",
              f"    Bayesian info crit = {result.bic:.2f}",
-             f"    residual autocorrelation factor = {result.autocorr_factor:.3g} (covariance inflated by it)",
+             f"    residual long-run variance factor = {result.autocorr_factor:.3g} (median per test, AR(p) noise model)",
              f"    fit time           = {result.fit_time_s:.2f} s",
              "[[Variables]]"]
     width = max(len(e.name) for e in result.estimates) if result.estimates else 4

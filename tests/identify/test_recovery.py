@@ -192,12 +192,11 @@ def test_ar_sandwich_covariance_matches_monte_carlo_of_a_linear_fit():
         assert np.any((off > 1.5) | (off < 1 / 1.5)), np.round(off, 3)
 
 
-@pytest.mark.xfail(strict=True, reason="known bias: spencer's y branch relaxes with (c0 + c1)/k0 = 40 s here, "
-                   "so the one simulated warm-up cycle does not forget the fit's initial y = x; f0 absorbs "
-                   "k0 (y - y_true). Needs a steady-state initial y in identify/problem.py (not this area).")
 def test_spencer_noise_free_fit_recovers_f0():
     """Noise-free data: the spencer fit's f0 within 0.25 standard errors (of a 1 % white-noise fit) of
-    the truth. Deterministic; fails today by about 0.7 se (bench/identify_coverage.py, README)."""
+    the truth. Deterministic. Spencer's y branch relaxes over (c0 + c1)/k0 = 40 s here: when the fit
+    windows started one cycle before the scored ones with y = x, f0 absorbed k0 (y - y_true) and was
+    0.7 se off; the windows now simulate from the record's first sample (identify.problem)."""
     dependence, true = TRUE["spencer"]
     model = _true_model("spencer")
     clean = fit("spencer", _prepared(model, 0, "white_clean"), dependence=dependence, **FIT_KWARGS)

@@ -28,8 +28,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
 sys.path[:0] = [str(ROOT), str(ROOT / "tests" / "identify")]
 
-from id_synth import SCALES, synthetic_tests  # noqa: E402
-from test_recovery import CONDITIONS, FIT_KWARGS, NOISE, TRUE  # noqa: E402
+from id_synth import synthetic_tests  # noqa: E402
+from test_recovery import CONDITIONS, FIT_KWARGS, NOISE, TRUE, _true_model  # noqa: E402
 
 from identify import uncertainty  # noqa: E402
 from identify.dataset import TestRecord  # noqa: E402
@@ -65,9 +65,9 @@ def alternative_se(result, tests) -> dict[str, np.ndarray]:
 
 
 def run(name: str, scenario: str, draws: int, first_seed: int) -> dict:
-    dependence, true = TRUE[name]
-    model = DamperModel.create(name, SCALES, [0.0, 1.0], dependence=dependence)
-    model.values = dict(true)
+    dependence, _listed = TRUE[name]
+    model = _true_model(name)  # unlisted free parameters keep their defaults
+    true = dict(model.values)
     noise = NOISE[scenario]
     names = list(true)
     zs: dict[str, list[np.ndarray]] = {"reported": []}
@@ -89,7 +89,8 @@ def run(name: str, scenario: str, draws: int, first_seed: int) -> dict:
         se_z_reported.append(se_reported)
         for key, se in ses.items():
             zs.setdefault(key, []).append(err / se)
-        half_width.append([0.5 * (est[n].ci95[1] - est[n].ci95[0]) / abs(true[n]) for n in names])
+        half_width.append([0.5 * (est[n].ci95[1] - est[n].ci95[0]) / abs(true[n]) if true[n] else np.nan
+                           for n in names])  # relative width only for non-zero true values
     # noise-free bias, in units of the mean reported se
     clean = fit(name, prepared(model, 0, {**noise, "noise_frac": 0.0, "force_quantum_n": 0.0,
                                           "displacement_quantum_m": 0.0}), dependence=dependence,
@@ -113,8 +114,8 @@ def run(name: str, scenario: str, draws: int, first_seed: int) -> dict:
     # the noise-free fit's error over the median reported se (a bias of the data/fit set-up, not noise)
     shift = (clean_z - z_true) / np.median(se_z_reported, axis=0)
     out["noise_free_shift_z"] = dict(zip(order, shift.round(2).tolist(), strict=True))
-    out["half_width_over_value_median"] = float(np.median(half_width))
-    out["half_width_over_value"] = dict(zip(names, np.median(half_width, axis=0).round(4).tolist(), strict=True))
+    out["half_width_over_value_median"] = float(np.nanmedian(half_width))
+    out["half_width_over_value"] = dict(zip(names, np.nanmedian(half_width, axis=0).round(4).tolist(), strict=True))
     return out
 
 

@@ -27,7 +27,6 @@ import os
 import signal
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -40,10 +39,6 @@ from rig.config import CanConfig, RigConfig, RigLimits  # noqa: E402
 from rig.rig import Rig  # noqa: E402
 
 AMPLITUDE_M, FREQUENCY_HZ, VOLTAGE_V = 0.010, 1.0, 50.0
-
-
-def thread_cpu_s(thread: threading.Thread) -> float:
-    return time.clock_gettime(time.pthread_getcpuclockid(thread.ident))
 
 
 class Capture:
@@ -125,13 +120,12 @@ def run_mode(mode: str, config: RigConfig, duration_s: float, trips: int, rate_h
         start_running(rig)
         time.sleep(0.3)
         rig.interlocks.frames_missing = rig.interlocks.frames_duplicated = 0
-        reader = rig._link._reader
         faults_before = len(rig.interlocks.fault_history)
         rig.add_frame_listener(recorder)
-        counted0, cpu0, proc0, wall0 = capture.count, thread_cpu_s(reader), time.process_time(), time.monotonic()
+        counted0, cpu0, proc0, wall0 = capture.count, rig.reader_cpu_time_s, time.process_time(), time.monotonic()
         counter0 = rig.last_sample.counter if rig.last_sample else 0
         time.sleep(duration_s)
-        counted1, cpu1, proc1, wall1 = capture.count, thread_cpu_s(reader), time.process_time(), time.monotonic()
+        counted1, cpu1, proc1, wall1 = capture.count, rig.reader_cpu_time_s, time.process_time(), time.monotonic()
         counter1 = rig.last_sample.counter if rig.last_sample else 0
         rig.remove_frame_listener(recorder)
         received = counted1 - counted0
@@ -154,7 +148,7 @@ def run_mode(mode: str, config: RigConfig, duration_s: float, trips: int, rate_h
             "decode_checks_core_fraction_at_rate": round(per_frame * rate_hz, 4),
             "replayed_frames": len(recorder.payloads),
             "process_cpu_fraction": round((proc1 - proc0) / (wall1 - wall0), 3),
-            "heartbeat_max_interval_s": round(rig._link.heartbeat_max_interval_s, 4),
+            "heartbeat_max_interval_s": round(rig.heartbeat_max_interval_s, 4),
             "acquisition_faults": acquisition_faults,
         }
         result.update(measure_latency(rig, trips))

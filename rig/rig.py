@@ -229,6 +229,11 @@ class Rig:
         """Longest time between two heartbeat sends since connect, s (the rig trips at 0.1 s)."""
         return self._link.heartbeat_max_interval_s
 
+    @property
+    def reader_cpu_time_s(self) -> float:
+        """CPU time used so far by the CAN frame reader thread, s (for the acquisition benchmark)."""
+        return self._link.reader_cpu_time_s
+
     def link_health(self) -> dict[str, Any]:
         """JSON-able CAN link diagnostics: thread liveness, heartbeat figure, frame counts."""
         link = self._link

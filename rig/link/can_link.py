@@ -167,6 +167,13 @@ class CanLink:
     def heartbeat_alive(self) -> bool:
         return self._heartbeat is not None and self._heartbeat.is_alive()
 
+    @property
+    def reader_cpu_time_s(self) -> float:
+        """CPU time the frame reader thread has used, s (0.0 before it starts; for benchmarks)."""
+        if self._reader is None or self._reader.ident is None:
+            return 0.0
+        return time.clock_gettime(time.pthread_getcpuclockid(self._reader.ident))
+
     # -- subscriptions ---------------------------------------------------------------------------
     def subscribe(self, arbitration_id: int, handler: FrameHandler) -> None:
         """Route frames with ``arbitration_id`` to ``handler`` (one per id), called on the reader thread."""

@@ -182,51 +182,49 @@ class CharacterisationTemplate(BaseModel):
                                for v in voltages])
 
 
-class VelocitySweepTemplate(BaseModel):
+class _SweepTemplate(BaseModel):
+    """Fields every sweep template shares, and the step-list -> Sequence assembly."""
+
+    model_config = ConfigDict(extra="forbid")
+    damper_id: str | None = None
+    voltages_v: list[float] = Field([0.0], min_length=1, max_length=MAX_STEPS)
+    warmup_cycles: int = Field(2, ge=0, le=1000)
+    cycles: int = Field(5, ge=1, le=4000)
+    sample_rate_hz: float = Field(1000.0, gt=0.0, le=LINK_SAMPLE_RATE_MAX_HZ)
+
+    def _sequence(self, name: str, amplitude_mm: float, frequencies_hz: list[float], note: str) -> Sequence:
+        """One step per (voltage, frequency), voltages outermost; validated as a Sequence."""
+        steps = [{"voltage_v": voltage, "warmup_cycles": self.warmup_cycles, "cycles": self.cycles,
+                  "excitation": {"frequency_hz": frequency, "amplitude_mm": amplitude_mm}}
+                 for voltage in self.voltages_v for frequency in frequencies_hz]
+        return Sequence.model_validate({"name": name, "damper_id": self.damper_id,
+                                        "sample_rate_hz": self.sample_rate_hz, "steps": steps, "note": note})
+
+
+class VelocitySweepTemplate(_SweepTemplate):
     """Dyno convention: fixed stroke, frequency chosen for each peak velocity, at each voltage."""
 
-    model_config = ConfigDict(extra="forbid")
     name: str = "velocity sweep"
-    damper_id: str | None = None
     amplitude_mm: float = Field(10.0, gt=0.0, le=300.0)
     peak_velocities_mm_s: list[float] = Field([25.0, 50.0, 100.0, 200.0], min_length=1, max_length=MAX_STEPS)
-    voltages_v: list[float] = Field([0.0], min_length=1, max_length=MAX_STEPS)
-    warmup_cycles: int = Field(2, ge=0, le=1000)
-    cycles: int = Field(5, ge=1, le=4000)
-    sample_rate_hz: float = Field(1000.0, gt=0.0, le=LINK_SAMPLE_RATE_MAX_HZ)
 
     def build(self) -> Sequence:
-        steps = []
-        for voltage in self.voltages_v:
-            for velocity in self.peak_velocities_mm_s:
-                frequency = velocity / (2.0 * math.pi * self.amplitude_mm)
-                steps.append({"voltage_v": voltage, "warmup_cycles": self.warmup_cycles, "cycles": self.cycles,
-                              "excitation": {"frequency_hz": round(frequency, 3), "amplitude_mm": self.amplitude_mm}})
-        return Sequence.model_validate({"name": self.name, "damper_id": self.damper_id,
-                                        "sample_rate_hz": self.sample_rate_hz, "steps": steps,
-                                        "note": f"velocity sweep at {self.amplitude_mm:g} mm"})
+        frequencies = [round(velocity / (2.0 * math.pi * self.amplitude_mm), 3)
+                       for velocity in self.peak_velocities_mm_s]
+        return self._sequence(self.name, self.amplitude_mm, frequencies,
+                              f"velocity sweep at {self.amplitude_mm:g} mm")
 
 
-class FrequencySweepTemplate(BaseModel):
+class FrequencySweepTemplate(_SweepTemplate):
     """Fixed amplitude, a list of frequencies, at each voltage."""
 
-    model_config = ConfigDict(extra="forbid")
     name: str = "frequency sweep"
-    damper_id: str | None = None
     amplitude_mm: float = Field(5.0, gt=0.0, le=300.0)
     frequencies_hz: list[float] = Field([0.5, 1.0, 2.0, 4.0], min_length=1, max_length=MAX_STEPS)
-    voltages_v: list[float] = Field([0.0], min_length=1, max_length=MAX_STEPS)
-    warmup_cycles: int = Field(2, ge=0, le=1000)
-    cycles: int = Field(5, ge=1, le=4000)
-    sample_rate_hz: float = Field(1000.0, gt=0.0, le=LINK_SAMPLE_RATE_MAX_HZ)
 
     def build(self) -> Sequence:
-        steps = [{"voltage_v": voltage, "warmup_cycles": self.warmup_cycles, "cycles": self.cycles,
-                  "excitation": {"frequency_hz": frequency, "amplitude_mm": self.amplitude_mm}}
-                 for voltage in self.voltages_v for frequency in self.frequencies_hz]
-        return Sequence.model_validate({"name": self.name, "damper_id": self.damper_id,
-                                        "sample_rate_hz": self.sample_rate_hz, "steps": steps,
-                                        "note": f"frequency sweep at {self.amplitude_mm:g} mm"})
+        return self._sequence(self.name, self.amplitude_mm, list(self.frequencies_hz),
+                              f"frequency sweep at {self.amplitude_mm:g} mm")
 
 
 TEMPLATES: dict[str, type[BaseModel]] = {

@@ -82,6 +82,8 @@ def test_sensor_spike_and_dropout(running):
     assert np.sum(force - np.median(force) > 4000) == 3
     sim.faults.set("sensor_dropout", channel="displacement")
     host.drain()
+    time.sleep(0.02)  # frames the sim had produced before the fault was set may still be on their way
+    host.drain()
     x = np.array([f.signals["displacement_mm"] for f in of(host.collect(0.3), "SAMPLE")])
     assert np.ptp(x) == 0.0  # frozen although the actuator moves
     assert abs(sim.truth()["velocity_m_s"]) > 0.01

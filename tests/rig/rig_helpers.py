@@ -22,6 +22,15 @@ def recv_id(bus: can.BusABC, arbitration_id: int, timeout_s: float = 1.0) -> can
             return message
 
 
+def read_chunk(fd: int) -> bytes | None:
+    """Up to 256 bytes from a pty master, or None once the peer has closed it (EOF or EIO)."""
+    try:
+        chunk = os.read(fd, 256)
+    except OSError:
+        return None
+    return chunk or None
+
+
 class ScriptedSerialPeer:
     """The far end of a real pty: answers each received line from a script of (expected, reply).
 
@@ -44,11 +53,8 @@ class ScriptedSerialPeer:
         buffer = b""
         for _expected, reply in self.script:
             while b"\n" not in buffer:
-                try:
-                    chunk = os.read(self.master_fd, 256)
-                except OSError:
-                    return
-                if not chunk:
+                chunk = read_chunk(self.master_fd)
+                if chunk is None:
                     return
                 buffer += chunk
             line, buffer = buffer.split(b"\n", 1)
@@ -88,11 +94,8 @@ class AmplifierResponder:
     def _run(self) -> None:
         buffer = b""
         while True:
-            try:
-                chunk = os.read(self.master_fd, 256)
-            except OSError:
-                return
-            if not chunk:
+            chunk = read_chunk(self.master_fd)
+            if chunk is None:
                 return
             buffer += chunk
             while b"\n" in buffer:

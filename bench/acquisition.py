@@ -24,8 +24,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -37,6 +35,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from rig.config import CanConfig, RigConfig, RigLimits  # noqa: E402
 from rig.rig import Rig  # noqa: E402
+from rig.sim.launcher import SimRigProcess  # noqa: E402
 
 AMPLITUDE_M, FREQUENCY_HZ, VOLTAGE_V = 0.010, 1.0, 50.0
 
@@ -212,21 +211,16 @@ def virtual_mode(args) -> dict:
 
 
 def socketcand_mode(args) -> dict:
-    process = subprocess.Popen([sys.executable, "-m", "pzdrig.cli", "sim-rig", "--host", "127.0.0.1", "--port", "0",
-                                "--seed", "1"], stdout=subprocess.PIPE, text=True)
+    sim = SimRigProcess(seed=1)
     try:
-        info = json.loads(process.stdout.readline())
+        info = sim.endpoints
         cand = info["socketcand"]
         config = RigConfig(can=CanConfig(interface="socketcand", channel=cand["channel"],
                                          extra={"host": cand["host"], "port": cand["port"], "tcp_tune": True}),
                            amplifier_url=info["amplifier_pty"], sample_rate_hz=args.rate, limits=RigLimits())
         return run_mode("socketcand", config, args.duration, args.trips, args.rate)
     finally:
-        process.send_signal(signal.SIGTERM)
-        try:
-            process.wait(10)
-        except subprocess.TimeoutExpired:
-            process.kill()
+        sim.stop()
 
 
 def main() -> int:

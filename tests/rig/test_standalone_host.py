@@ -5,12 +5,8 @@ through the sim's JSON-lines control channel."""
 from __future__ import annotations
 
 import json
-import select
-import signal
 import socket
-import subprocess
 import sys
-import tempfile
 import time
 
 import numpy as np
@@ -18,6 +14,7 @@ import pytest
 
 from rig.config import CanConfig, RigConfig, RigLimits
 from rig.rig import Rig
+from rig.sim.launcher import SimRigProcess
 
 pytest.importorskip("rig.sim.standalone", reason="rig.sim standalone not available")
 
@@ -38,42 +35,32 @@ class Control:
         self.sock.close()
 
 
-def start_sim_rig(startup_timeout_s: float = 60.0) -> tuple[subprocess.Popen, dict]:
-    """Start ``pzdrig sim-rig`` and read its startup line, failing (not hanging) after the timeout.
+def start_sim_rig() -> SimRigProcess:
+    """Start ``pzdrig sim-rig``, failing (not hanging) when it prints no startup line in time.
 
     One startup in a full-suite run (load average ~0) hung with the line never reaching the pipe;
     the cause is not found yet, so a start that prints nothing in time is retried once, and reported.
     """
     for attempt in (1, 2):
-        stderr_file = tempfile.TemporaryFile(mode="w+")  # a file, so a chatty child never blocks on a pipe
-        process = subprocess.Popen([sys.executable, "-m", "pzdrig.cli", "sim-rig", "--port", "0", "--seed", "5"],
-                                   stdout=subprocess.PIPE, stderr=stderr_file, text=True)
-        ready, _, _ = select.select([process.stdout], [], [], startup_timeout_s)
-        if ready:
-            line = process.stdout.readline()
-            if not line:
-                stderr_file.seek(0)
-                pytest.fail(f"sim-rig exited at start-up: {stderr_file.read()}")
-            return process, json.loads(line)
-        process.kill()
-        process.wait(10)
-        print(f"sim-rig start attempt {attempt}: no startup line within {startup_timeout_s} s", file=sys.stderr)
-    pytest.fail(f"sim-rig printed no startup line within {startup_timeout_s} s, twice")
+        try:
+            return SimRigProcess(seed=5)
+        except TimeoutError as exc:
+            print(f"sim-rig start attempt {attempt}: {exc}", file=sys.stderr)
+        except RuntimeError as exc:
+            pytest.fail(str(exc))
+    pytest.fail("sim-rig printed no startup line, twice")
 
 
 @pytest.fixture
 def standalone():
-    process, info = start_sim_rig()
+    sim = start_sim_rig()
     try:
+        info = sim.endpoints
         control = Control(info["control"]["host"], info["control"]["port"])
         yield info, control
         control.close()
     finally:
-        process.send_signal(signal.SIGTERM)
-        try:
-            process.wait(10)
-        except subprocess.TimeoutExpired:
-            process.kill()
+        sim.stop()
 
 
 def wait_until(predicate, timeout_s: float = 3.0, what: str = "condition") -> None:

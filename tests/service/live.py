@@ -13,6 +13,8 @@ from pathlib import Path
 
 import httpx
 
+from rig.sim import launcher
+
 PZDRIG = [sys.executable, "-m", "pzdrig.cli"]
 
 
@@ -22,16 +24,8 @@ def free_port() -> int:
         return sock.getsockname()[1]
 
 
-class SimRigProcess:
-    """``pzdrig sim-rig --port 0``: socketcand + amplifier pty + control channel."""
-
-    def __init__(self) -> None:
-        self.process = subprocess.Popen([*PZDRIG, "sim-rig", "--host", "127.0.0.1", "--port", "0"],
-                                        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        line = self.process.stdout.readline()
-        if not line:
-            raise RuntimeError(f"sim-rig did not start: {self.process.stderr.read()}")
-        self.endpoints = json.loads(line)
+class SimRigProcess(launcher.SimRigProcess):
+    """``pzdrig sim-rig --port 0`` (rig.sim.launcher) plus the service config and control requests."""
 
     def rig_toml(self) -> str:
         cand = self.endpoints["socketcand"]
@@ -44,15 +38,6 @@ class SimRigProcess:
         with socket.create_connection((control["host"], control["port"]), timeout=5) as sock:
             sock.sendall((json.dumps(request) + "\n").encode())
             return json.loads(sock.makefile().readline())
-
-    def stop(self) -> None:
-        if self.process.poll() is None:
-            self.process.send_signal(signal.SIGTERM)
-            try:
-                self.process.wait(10)
-            except subprocess.TimeoutExpired:
-                self.process.kill()
-                self.process.wait()
 
 
 class ServeProcess:

@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import logging
 import os
-import select
 import signal
 import socket
 import subprocess
@@ -19,28 +18,19 @@ import pytest
 import serial
 from sim_helpers import HostBus, counters, of
 
+from rig.sim.launcher import SimRigProcess
+
 logging.getLogger("can.interfaces.socketcand.socketcand").setLevel(logging.ERROR)
 
 
 @pytest.fixture(scope="module")
 def standalone():
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "pzdrig.cli", "sim-rig", "--port", "0", "--seed", "5"],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    ready, _, _ = select.select([proc.stdout], [], [], 60.0)
-    if not ready:
-        proc.kill()
-        pytest.fail("sim-rig printed no startup line within 60 s")
-    line = proc.stdout.readline()
-    if not line:
-        pytest.fail(f"sim-rig exited: {proc.stderr.read()}")
-    info = json.loads(line)
-    yield info
-    proc.send_signal(signal.SIGTERM)
-    assert proc.wait(timeout=10) == 0, proc.stderr.read()
+    try:
+        sim = SimRigProcess(seed=5)
+    except (TimeoutError, RuntimeError) as exc:
+        pytest.fail(str(exc))
+    yield sim.endpoints
+    assert sim.stop() == 0, sim.stderr_text
 
 
 class Control:

@@ -1,0 +1,56 @@
+"""Start ``pzdrig sim-rig`` as its own process and stop it again (benchmarks, system tests).
+
+``SimRigProcess(seed=...)`` starts the standalone simulated rig (``rig.sim.standalone``) on free ports,
+reads the JSON line of endpoints it prints (``.endpoints``: socketcand, amplifier pty, control channel)
+within ``startup_timeout_s`` (a start that prints nothing raises ``TimeoutError`` instead of blocking
+on the pipe), and ``stop()`` sends SIGTERM, waits up to 10 s (then kills) and returns the exit code.
+The child's stderr goes to a temporary file, so a chatty child never blocks on a full pipe.
+"""
+
+from __future__ import annotations
+
+import json
+import select
+import signal
+import subprocess
+import sys
+import tempfile
+
+
+class SimRigProcess:
+    """``pzdrig sim-rig --host 127.0.0.1 --port 0`` as a child process."""
+
+    def __init__(self, seed: int | None = None, startup_timeout_s: float = 60.0) -> None:
+        command = [sys.executable, "-m", "pzdrig.cli", "sim-rig", "--host", "127.0.0.1", "--port", "0"]
+        if seed is not None:
+            command += ["--seed", str(seed)]
+        self._stderr = tempfile.TemporaryFile(mode="w+")  # noqa: SIM115 (lives as long as the process object)
+        self.process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=self._stderr, text=True)
+        ready, _, _ = select.select([self.process.stdout], [], [], startup_timeout_s)
+        if not ready:
+            self.stop()
+            raise TimeoutError(f"sim-rig printed no startup line within {startup_timeout_s} s")
+        line = self.process.stdout.readline()
+        if not line:
+            code = self.stop()
+            raise RuntimeError(f"sim-rig exited at start-up (code {code}): {self.stderr_text}")
+        self.endpoints: dict = json.loads(line)
+
+    @property
+    def stderr_text(self) -> str:
+        """What the child wrote on stderr so far."""
+        if self._stderr.closed:
+            return ""
+        self._stderr.seek(0)
+        return self._stderr.read()
+
+    def stop(self) -> int:
+        """SIGTERM, wait up to 10 s, kill if still alive; returns the exit code."""
+        if self.process.poll() is None:
+            self.process.send_signal(signal.SIGTERM)
+            try:
+                self.process.wait(10)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait()
+        return self.process.returncode

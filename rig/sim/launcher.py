@@ -46,11 +46,16 @@ class SimRigProcess:
 
     def stop(self) -> int:
         """SIGTERM, wait up to 10 s, kill if still alive; returns the exit code."""
-        if self.process.poll() is None:
-            self.process.send_signal(signal.SIGTERM)
-            try:
-                self.process.wait(10)
-            except subprocess.TimeoutExpired:
-                self.process.kill()
-                self.process.wait()
-        return self.process.returncode
+        return terminate(self.process, 10.0)
+
+
+def terminate(process: subprocess.Popen, timeout_s: float) -> int:
+    """Stop a child process: SIGTERM, wait up to ``timeout_s``, then SIGKILL; returns its exit code."""
+    if process.poll() is None:
+        process.send_signal(signal.SIGTERM)
+        try:
+            process.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
+    return process.returncode

@@ -81,13 +81,7 @@ class ServeProcess:
         self.log.close()
 
     def stop(self) -> None:
-        if self.process.poll() is None:
-            self.process.send_signal(signal.SIGTERM)
-            try:
-                self.process.wait(20)
-            except subprocess.TimeoutExpired:
-                self.process.kill()
-                self.process.wait()
+        launcher.terminate(self.process, 20.0)
         self.log.close()
 
 

@@ -51,7 +51,7 @@ from identify.fitting import _global_start, data_scales, fit  # noqa: E402
 from identify.jobs import prepare_dataset  # noqa: E402
 from identify.models import MODEL_NAMES, DamperModel  # noqa: E402
 from identify.problem import Problem, build_windows  # noqa: E402
-from identify.validation import compare_models, cross_validate, evaluate  # noqa: E402
+from identify.validation import compare_models, cross_validate, evaluate, format_group  # noqa: E402
 
 MANIFEST = ROOT.parent / "shared" / "datasets" / "utfsm-mr-damper" / "manifest.toml"
 SAMPLE_LOGS = ROOT / "sample_logs"
@@ -79,13 +79,13 @@ def real_data(quick: bool) -> dict:
     if not quick:
         out["cv"] = {}
         for name in dict.fromkeys(["spencer", ranked[0].model]):
-            for by in ("frequency", "amplitude"):
+            for by in ("frequency", "amplitude", "test"):
                 folds = cross_validate(name, tests, by, seed=0)
-                scores = {f"{f.held_out:g}": f.mean[KEY] for f in folds}
+                scores = {format_group(f.held_out): f.mean[KEY] for f in folds}
                 mean = float(np.mean(list(scores.values())))
                 out["cv"][f"{name}/{by}"] = {"folds": scores, "mean": mean}
                 print(f"  CV {name:<9} leave-one-{by}-out: " + ", ".join(f"{k}: {v:.4f}" for k, v in scores.items())
-                      + f"  mean {mean:.4f}")
+                      + f"  mean {mean:.4f}", flush=True)
     return out
 
 

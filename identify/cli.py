@@ -24,8 +24,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--plots", type=Path, default=None, metavar="DIR", help="write the PNG plots here")
     p.add_argument("--input-lag-s", type=float, default=0.0,
                    help="first-order lag of the control input to put in the model (constant-input tests cannot identify it)")
-    p.add_argument("--cv", choices=("frequency", "amplitude"), default=None,
-                   help="also cross-validate, leaving out one whole frequency (or amplitude) at a time")
+    p.add_argument("--cv", choices=("frequency", "amplitude", "test"), default=None,  # validation.CV_GROUPINGS
+                   help="also cross-validate, leaving out one whole frequency, amplitude, or one test at a time")
     p.set_defaults(func=_identify)
 
     q = subparsers.add_parser("predict", help="predict the force of a manifest's tests with an exported model")
@@ -61,12 +61,12 @@ def _identify(args: argparse.Namespace) -> int:
             (args.plots / name).write_bytes(png)
     print(result.report_text)
     if args.cv:
-        from identify.validation import cross_validate
+        from identify.validation import cross_validate, format_group
 
         folds = cross_validate(result.model_name, result.tests, args.cv, seed=args.seed)
         print(f"[[Cross-validation]] {result.model_name}, leave one {args.cv} out (one-cycle RMSE/max|F| of held-out)")
         for fold in folds:
-            print(f"    {args.cv} {fold.held_out:g} held out: {fold.mean['one_cycle_rmse_over_max']:.4f} "
+            print(f"    {args.cv} {format_group(fold.held_out)} held out: {fold.mean['one_cycle_rmse_over_max']:.4f} "
                   f"({len(fold.per_test)} tests)")
         if not folds:
             print(f"    no valid fold: the data need at least two {args.cv} groups, each leaving every level trained")

@@ -27,20 +27,37 @@ def evaluate(model: DamperModel, tests: list[PreparedTest]) -> tuple[list[dict],
     return per_test, mean_metrics(per_test)
 
 
-def group_key(test: PreparedTest, by: str) -> float:
-    """The held-out group of a test: its nominal amplitude (mm) or nominal frequency (Hz)."""
+CV_GROUPINGS = ("frequency", "amplitude", "test")
+
+
+def group_key(test: PreparedTest, by: str) -> float | str:
+    """The held-out group of a test: its nominal amplitude (mm), nominal frequency (Hz) or its name
+    (``test``: leave one test out)."""
     if by == "amplitude":
         return round((test.nominal_amplitude_m or test.amplitude_m) * 1e3, 3)
     if by == "frequency":
         return round(test.nominal_frequency_hz or test.frequency_hz, 4)
-    raise ValueError(f"group by '{by}' is not 'amplitude' or 'frequency'")
+    if by == "test":
+        return test.name
+    raise ValueError(f"group by '{by}' is not one of {CV_GROUPINGS}")
 
 
-def split(tests: list[PreparedTest], by: str, value: float) -> tuple[list[PreparedTest], list[PreparedTest]]:
+def format_group(value: float | str) -> str:
+    return value if isinstance(value, str) else f"{value:g}"
+
+
+def _same_group(key: float | str, value: float | str) -> bool:
+    if isinstance(key, str) or isinstance(value, str):
+        return key == value
+    return bool(np.isclose(key, value))
+
+
+def split(tests: list[PreparedTest], by: str, value: float | str) -> tuple[list[PreparedTest], list[PreparedTest]]:
     """(training, held-out): the held-out tests are those whose group equals ``value``."""
-    held = [t for t in tests if np.isclose(group_key(t, by), value)]
+    held = [t for t in tests if _same_group(group_key(t, by), value)]
     if not held:
-        raise ValueError(f"no test has {by} {value:g} (groups: {sorted({group_key(t, by) for t in tests})})")
+        raise ValueError(f"no test has {by} {format_group(value)} "
+                         f"(groups: {sorted({group_key(t, by) for t in tests})})")
     return [t for t in tests if t not in held], held
 
 
@@ -56,7 +73,7 @@ def default_holdout(tests: list[PreparedTest]) -> tuple[str, float] | None:
 @dataclass
 class FoldResult:
     by: str
-    held_out: float
+    held_out: float | str  # the group value: amplitude (mm), frequency (Hz) or test name
     train_tests: list[str]
     per_test: list[dict]
     mean: dict
@@ -65,15 +82,16 @@ class FoldResult:
 
 def cross_validate(model_name: str, tests: list[PreparedTest], by: str, seed: int = 0,
                    progress: Callable[[float, str], None] | None = None, **fit_kwargs) -> list[FoldResult]:
-    """Leave one whole amplitude or frequency group out at a time; fit on the rest, score the held-out."""
-    groups = sorted({group_key(t, by) for t in tests})
+    """Leave one whole amplitude or frequency group (or, ``by="test"``, one test) out at a time; fit on
+    the rest, score the held-out tests. Folds that would leave an input level untrained are skipped."""
+    groups = sorted({group_key(t, by) for t in tests}) if by != "test" else [t.name for t in tests]
     folds = []
     for i, g in enumerate(groups):
         train, held = split(tests, by, g)
         if not train or {t.level for t in held} - {t.level for t in train}:
             continue  # a level would be untrained: not a valid fold for input-dependent parameters
         if progress:
-            progress(i / len(groups), f"cross-validation: {by} {g:g} held out")
+            progress(i / len(groups), f"cross-validation: {by} {format_group(g)} held out")
         result = fit(model_name, train, seed=seed, **fit_kwargs)
         per_test, mean = evaluate(result.model, held)
         folds.append(FoldResult(by, g, [t.name for t in train], per_test, mean, result.fit_time_s))

@@ -31,6 +31,11 @@ def test_cross_validation_and_comparison_on_known_model():
     assert [f.held_out for f in folds] == [1.0, 2.0, 3.0]
     for fold in folds:  # the true model family predicts held-out frequencies to the noise level
         assert fold.mean["one_cycle_rmse_over_max"] < 0.03
+    one_out = cross_validate("bingham", tests, "test", seed=0, de_maxiter=10)
+    assert [f.held_out for f in one_out] == [t.name for t in tests]
+    for fold, test in zip(one_out, tests, strict=True):
+        assert [r["test"] for r in fold.per_test] == [test.name] and test.name not in fold.train_tests
+        assert len(fold.train_tests) == len(tests) - 1 and fold.mean["one_cycle_rmse_over_max"] < 0.03
     ranked = compare_models(tests, seed=0, models=("viscous", "bingham"), holdout=("frequency", 2.0), de_maxiter=10)
     assert [c.model for c in ranked] == ["bingham", "viscous"]
     assert ranked[0].fit.bic < ranked[1].fit.bic

@@ -8,12 +8,19 @@ RMSE/max|F| of the test cannot be much below |level error| x RMS(F)/max|F| (of t
 in-sample line does the same with a power law F_level = a(u) V^p(u) fitted to all four tests of a current:
 the part of the error that no smooth dependence on velocity can remove.
 
-Usage: python bench/identify_floor.py [MANIFEST]  (default: ../shared/datasets/utfsm-mr-damper); prints a
-table per held-out frequency and ends with one JSON line.
+The second part is the floor of a model family: each model fitted to the tests of one current alone
+(all its parameters free for that current, in-sample). No global fit of that family, and so no held-out
+prediction by it, can score much better on those tests (the fit minimises a weighted least squares close
+to, not equal to, the one-cycle metric).
+
+Usage: python bench/identify_floor.py [MANIFEST] [--models spencer,spencer-scaled]  (default:
+../shared/datasets/utfsm-mr-damper, spencer-scaled); prints a table per held-out frequency, the
+per-current fits, and ends with one JSON line.
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 from pathlib import Path
@@ -24,11 +31,13 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from identify.dataset import load_manifest  # noqa: E402
+from identify.fitting import fit  # noqa: E402
 from identify.jobs import prepare_dataset  # noqa: E402
 from identify.preprocess import PreparedTest  # noqa: E402
-from identify.validation import group_key  # noqa: E402
+from identify.validation import evaluate, group_key  # noqa: E402
 
 MANIFEST = ROOT.parent / "shared" / "datasets" / "utfsm-mr-damper" / "manifest.toml"
+KEY = "one_cycle_rmse_over_max"
 
 
 def level_row(test: PreparedTest) -> dict:
@@ -51,13 +60,33 @@ def interpolate_log(v_train: np.ndarray, f_train: np.ndarray, v: float) -> float
     return float(np.polyval(np.polyfit(lv[pair], fv[pair], 1), x))
 
 
+def per_current_fits(name: str, tests: list[PreparedTest]) -> dict:
+    """``name`` fitted to each current's tests alone; in-sample one-cycle RMSE/max|F| per test."""
+    print(f"== {name} fitted to one current at a time (in-sample: the family's floor at that current)")
+    per_test: dict[str, float] = {}
+    for u in sorted({t.level for t in tests}):
+        same = [t for t in tests if t.level == u]
+        per, mean = evaluate(fit(name, same, seed=0).model, same)
+        per_test.update({p["test"]: p[KEY] for p in per})
+        print(f"  u = {u:g}: mean {mean[KEY]:.4f}  (" + ", ".join(f"{p['test']} {p[KEY]:.3f}" for p in per) + ")",
+              flush=True)
+    mean_all = float(np.mean(list(per_test.values())))
+    print(f"  {name}: mean over all {len(per_test)} tests {mean_all:.4f}")
+    return {"per_test": per_test, "mean": mean_all}
+
+
 def main() -> int:
-    manifest = Path(sys.argv[1]) if len(sys.argv) > 1 else MANIFEST
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("manifest", nargs="?", type=Path, default=MANIFEST)
+    parser.add_argument("--models", default="spencer-scaled", help="comma-separated; '' skips the per-current fits")
+    args = parser.parse_args()
+    manifest = args.manifest
     if not manifest.is_file():
         print(f"{manifest} absent: skipped")
         print(json.dumps({"bench": "identify_floor", "skipped": str(manifest)}))
         return 0
-    rows = [level_row(t) for t in prepare_dataset(load_manifest(manifest))]
+    tests = prepare_dataset(load_manifest(manifest))
+    rows = [level_row(t) for t in tests]
     currents = sorted({r["u"] for r in rows})
     frequencies = sorted({r["frequency_hz"] for r in rows})
     report: dict = {"bench": "identify_floor", "heldout_floor": {}, "level_errors": {}}
@@ -88,6 +117,9 @@ def main() -> int:
         insample += [abs(p / r["level_n"] - 1.0) * r["rms_over_max"] for p, r in zip(pred, same, strict=True)]
     report["insample_floor_power_law"] = float(np.mean(insample))
     print(f"  in-sample (power law a(u) V^p(u) per current, all tests): mean floor {np.mean(insample):.3f}")
+    report["per_current_fit"] = {}
+    for name in filter(None, args.models.split(",")):
+        report["per_current_fit"][name] = per_current_fits(name, tests)
     print(json.dumps(report))
     return 0
 

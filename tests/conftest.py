@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 from pathlib import Path
 
 import pytest
@@ -9,6 +10,16 @@ import pytest
 REPO_ROOT = Path(__file__).resolve().parents[1]
 SHARED_DIR = REPO_ROOT.parent / "shared"
 MR_DAMPER_DIR = SHARED_DIR / "datasets" / "utfsm-mr-damper"
+
+
+def pytest_collection_finish(session: pytest.Session) -> None:
+    """Move the heap that collection built (every test module's imports) out of the collector's reach,
+    as the service does at start-up (``service.runtime.freeze_heap``). The tests' own rig hosts
+    (``HostBus`` heartbeat threads, in-process ``Rig`` objects) run in this process: a full collection
+    over that heap stopped every thread for 132 ms in a 5 kHz socketcand test, the heartbeat included,
+    and the simulated rig's 100 ms watchdog tripped HEARTBEAT_LOST."""
+    gc.collect()
+    gc.freeze()
 
 
 @pytest.fixture

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import threading
 import time
 from dataclasses import dataclass
@@ -39,6 +40,7 @@ class HostBus:
                 self.send("HEARTBEAT", heartbeat_counter=k % 256, host_state=1)
                 k += 1
 
+        gc.freeze()  # like the service after connecting: no full collection over the set-up while beating
         self.send("HEARTBEAT", heartbeat_counter=255, host_state=1)
         self._hb_thread = threading.Thread(target=run, daemon=True)
         self._hb_thread.start()

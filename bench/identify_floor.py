@@ -8,7 +8,9 @@ RMSE/max|F| of the test cannot be much below |level error| x RMS(F)/max|F| (of t
 in-sample line does the same with a power law F_level = a(u) V^p(u) fitted to all four tests of a current:
 the part of the error that no smooth dependence on velocity can remove.
 
-The second part is the floor of a model family: each model fitted to the tests of one current alone
+The second part is how far each test is from stationary: the change of the energy dissipated per cycle
+over its steady cycles (a model of motion and current alone cannot follow a drifting damper). The third
+part is the floor of a model family: each model fitted to the tests of one current alone
 (all its parameters free for that current, in-sample). No global fit of that family, and so no held-out
 prediction by it, can score much better on those tests (the fit minimises a weighted least squares close
 to, not equal to, the one-cycle metric).
@@ -117,6 +119,11 @@ def main() -> int:
         insample += [abs(p / r["level_n"] - 1.0) * r["rms_over_max"] for p, r in zip(pred, same, strict=True)]
     report["insample_floor_power_law"] = float(np.mean(insample))
     print(f"  in-sample (power law a(u) V^p(u) per current, all tests): mean floor {np.mean(insample):.3f}")
+    print("== stationarity: change of the energy dissipated per cycle over each test's steady cycles")
+    report["energy_drift"] = {t.name: t.energy_drift for t in tests}
+    for u in currents:
+        same = [t for t in tests if t.level == u]
+        print(f"  u = {u:g}: " + ", ".join(f"{t.name} {100 * t.energy_drift:+.1f} % ({len(t.steady)})" for t in same))
     report["per_current_fit"] = {}
     for name in filter(None, args.models.split(",")):
         report["per_current_fit"][name] = per_current_fits(name, tests)

@@ -71,6 +71,7 @@ def run_identification(sources: list[str | Path], model: str, data_dir: Path | N
     dataset = load_sources([str(s) for s in sources], data_dir)
     tests = prepare_dataset(dataset)
     warnings = [w for r in dataset.tests for w in r.provenance.get("warnings", [])]
+    warnings += [w for t in tests for w in t.warnings]
     report(0.05, f"{len(tests)} tests prepared")
     comparison: list[dict] = []
     if model == "auto":

@@ -19,6 +19,7 @@ from identify.errors import DataError
 MIN_STEADY_CYCLES = 2
 CUTOFF_HARMONICS = 50.0  # low-pass cut-off as a multiple of the drive frequency
 STEADY_TOLERANCE = 0.10  # a cycle whose amplitude or energy deviates more than 10 % from the median is not steady
+DRIFT_WARNING = 0.05  # warn when the energy per cycle changes more than 5 % (of its median) over the steady cycles
 
 
 @dataclass
@@ -43,6 +44,8 @@ class PreparedTest:
     temperature_c: tuple[float, float] | None = None
     source: str = ""
     provenance: dict = field(default_factory=dict)
+    energy_drift: float = 0.0  # (last - first steady cycle's dissipated energy) / their median
+    warnings: list[str] = field(default_factory=list)
 
     def cycle_slice(self, k: int) -> slice:
         return slice(int(self.cycle_starts[k]), int(self.cycle_starts[k + 1]))
@@ -148,6 +151,14 @@ def prepare(record: TestRecord, cutoff_harmonics: float = CUTOFF_HARMONICS,
         raise DataError(src, "force", f"fewer than {min_steady_cycles} steady cycles: {len(steady)} of "
                                       f"{n_cycles} cycles have amplitude and energy within "
                                       f"{STEADY_TOLERANCE:.0%} of the median")
+    steady_energy = energies[steady]
+    drift = float((steady_energy[-1] - steady_energy[0]) / max(abs(np.median(steady_energy)), 1e-12))
+    warnings = []
+    if abs(drift) > DRIFT_WARNING:
+        warnings.append(f"{src}, column force: not stationary: the energy dissipated per cycle changes "
+                        f"{100 * drift:+.1f} % over the {len(steady)} steady cycles (warning above "
+                        f"{100 * DRIFT_WARNING:.0f} %): the damper had not settled (temperature, or the previous "
+                        f"test's state); the scored last cycle carries that drift")
     temps = None
     if record.damper_temperature_c is not None:
         temps = (float(record.damper_temperature_c.min()), float(record.damper_temperature_c.max()))
@@ -157,7 +168,7 @@ def prepare(record: TestRecord, cutoff_harmonics: float = CUTOFF_HARMONICS,
         amplitude_m=float(np.median(amplitudes[steady])), cycle_starts=starts, steady=steady,
         velocity_measured=measured, nominal_frequency_hz=nominal_freq,
         nominal_amplitude_m=record.amplitude_m, displacement_offset_m=offset, temperature_c=temps, source=src,
-        provenance=dict(record.provenance),
+        provenance=dict(record.provenance), energy_drift=drift, warnings=warnings,
     )
 
 

@@ -41,6 +41,22 @@ def test_transient_cycles_dropped():
     assert p.amplitude_m == pytest.approx(0.01, rel=0.01)
 
 
+def test_level_drift_over_the_steady_cycles_is_a_warning():
+    t, x, v = sine(0.01, 1.0, cycles=8.2)
+    steady = prepare(_record(t, x, v, 1000.0 * v, freq=1.0, name="steady"))
+    assert abs(steady.energy_drift) < 0.005 and steady.warnings == []
+    # the damping rises 1.2 % per cycle (a damper still warming or settling): every cycle stays within the
+    # steady-selection tolerance of the median, but the drift over them is ~7 %
+    drifting = prepare(_record(t, x, v, 1000.0 * (1.0 + 0.012 * t) * v, freq=1.0, name="warming"))
+    n = len(drifting.cycle_starts) - 1
+    assert drifting.steady == list(range(1, n)) and n >= 7  # only the warm-up cycle is dropped
+    expected = 0.012 * (n - 2) / (1.0 + 0.012 * (1 + n) / 2)  # (last - first) / median, damping ~ energy
+    assert drifting.energy_drift == pytest.approx(expected, rel=0.05)
+    assert len(drifting.warnings) == 1
+    assert "warming, column force: not stationary" in drifting.warnings[0]
+    assert f"{100 * drifting.energy_drift:+.1f} % over the {n - 1} steady cycles" in drifting.warnings[0]
+
+
 def test_c_eq_of_viscous_damper_is_its_damping():
     t, x, v = sine(0.02, 0.5, cycles=5, points_per_cycle=1000)
     p = prepare(_record(t, x, v, 3456.0 * v, freq=0.5))

@@ -22,8 +22,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--holdout-frequency-hz", type=float, default=None, help="hold out the tests at this frequency")
     p.add_argument("--holdout-amplitude-mm", type=float, default=None, help="hold out the tests at this amplitude")
     p.add_argument("--plots", type=Path, default=None, metavar="DIR", help="write the PNG plots here")
-    p.add_argument("--input-lag-s", type=float, default=0.0,
-                   help="first-order lag of the control input to put in the model (constant-input tests cannot identify it)")
+    p.add_argument("--input-lag-s", type=float, default=None,
+                   help="first-order lag of the control input (s) to put in the model; default: identified from "
+                        "tests whose input changes during the motion, else 0 (constant-input tests cannot identify it)")
     p.add_argument("--cv", choices=("frequency", "amplitude", "test"), default=None,  # validation.CV_GROUPINGS
                    help="also cross-validate, leaving out one whole frequency, amplitude, or one test at a time")
     p.set_defaults(func=_identify)

@@ -47,11 +47,14 @@ def reference_condition(tests: list[PreparedTest]) -> dict:
 
 def build_export(model: DamperModel, fit_dict: dict, tests: list[PreparedTest], input_name: str,
                  input_unit: str, provenance: list[dict], metrics: dict | None = None,
-                 reference: dict | None = None, input_lag_identified: bool = False,
+                 reference: dict | None = None, input_lag=None,
                  heldout_tests: list[PreparedTest] | None = None) -> dict:
-    """The controller-export document (JSON-able dict)."""
+    """The controller-export document (JSON-able dict). ``input_lag``: the ``InputLagFit`` when the lag
+    was identified from varying-input tests (they are left out of the c_eq table and the reference)."""
     from pzdrig import __version__
 
+    all_tests = tests
+    tests = [t for t in tests if not t.input_varies] or tests
     ref = reference or reference_condition(tests)
     u_lo, u_hi = model.levels[0], model.levels[-1]
     grid = np.linspace(u_lo, u_hi, INVERSE_MAP_POINTS) if u_hi > u_lo else np.array([u_lo])
@@ -79,7 +82,8 @@ def build_export(model: DamperModel, fit_dict: dict, tests: list[PreparedTest], 
                   "kernel": "identify.kernels.step(state, coeffs, x_m, v_m_s, u, dt_s) -> force_n"},
         "input": {"name": input_name, "unit": input_unit, "min": u_lo, "max": u_hi},
         "input_lag_s": model.input_lag_s,
-        "input_lag_identified": input_lag_identified,
+        "input_lag_identified": input_lag is not None,
+        "input_lag_fit": input_lag.to_dict() if input_lag is not None else None,
         "reference_condition": ref,
         "c_min_n_s_per_m": float(mono[i_min]), "u_at_c_min": float(grid[i_min]),
         "c_max_n_s_per_m": float(mono[i_max]), "u_at_c_max": float(grid[i_max]),
@@ -88,9 +92,9 @@ def build_export(model: DamperModel, fit_dict: dict, tests: list[PreparedTest], 
                         "monotone_enforced": enforced},
         "c_eq_table": table,
         "validity": {
-            "amplitude_m": [min(t.amplitude_m for t in tests), max(t.amplitude_m for t in tests)],
-            "frequency_hz": [min(t.frequency_hz for t in tests), max(t.frequency_hz for t in tests)],
-            "velocity_m_s": [0.0, max(t.velocity_amplitude_m_s for t in tests)],
+            "amplitude_m": [min(t.amplitude_m for t in all_tests), max(t.amplitude_m for t in all_tests)],
+            "frequency_hz": [min(t.frequency_hz for t in all_tests), max(t.frequency_hz for t in all_tests)],
+            "velocity_m_s": [0.0, max(t.velocity_amplitude_m_s for t in all_tests)],
             "temperature_c": [min(a for a, _ in temps), max(b for _, b in temps)] if temps else None,
             "input": [u_lo, u_hi],
         },

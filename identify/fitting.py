@@ -10,6 +10,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from scipy.optimize import differential_evolution, least_squares
@@ -52,6 +53,7 @@ class FitResult:
     autocorr_factor: float
     per_level: dict[float, dict[str, float]] = field(default_factory=dict)
     tests: list[str] = field(default_factory=list)
+    input_lag: Any = None  # identify.input_lag.InputLagFit when identified from varying-input tests
 
     def to_dict(self) -> dict:
         return {
@@ -63,6 +65,7 @@ class FitResult:
             "n_params": self.n_params, "aic": self.aic, "bic": self.bic, "nfev": self.nfev,
             "fit_time_s": self.fit_time_s, "seed": self.seed, "autocorr_factor": self.autocorr_factor,
             "per_level": {f"{u:g}": v for u, v in self.per_level.items()}, "tests": self.tests,
+            "input_lag": self.input_lag.to_dict() if self.input_lag is not None else None,
         }
 
 
@@ -126,17 +129,40 @@ def _fit_level(name: str, tests: list[PreparedTest], scales: Scales, fixed: dict
 
 
 def fit(model_name: str, tests: list[PreparedTest], seed: int = 0, dependence: dict[str, str] | None = None,
-        fixed: dict[str, float] | None = None, input_lag_s: float = 0.0, de_popsize: int = 8,
+        fixed: dict[str, float] | None = None, input_lag_s: float | None = None, de_popsize: int = 8,
         de_maxiter: int = 40, points_per_cycle: int = 200,
         progress: Callable[[float, str], None] | None = None) -> FitResult:
     """Fit ``model_name`` per level (DE on the top level, then least squares level by level, each
     started from its neighbour), then one global model across all levels (least squares).
 
+    Tests whose input varies within the record (``PreparedTest.input_varies``) are kept out of that fit;
+    when there are any and ``input_lag_s`` is None, the input lag is identified from them afterwards
+    (``identify.input_lag``; ``FitResult.input_lag``). A given ``input_lag_s`` is used as it is (None and
+    no varying-input test: 0, i.e. no lag).
+
     BLAS runs single-threaded during the fit: the Jacobians are a few thousand x tens, where a thread
     pool costs more than it gains (an SVD took 20..130 ms instead of < 1 ms on 2 cores; same result)."""
+    constant = [t for t in tests if not t.input_varies]
+    varying = [t for t in tests if t.input_varies]
+    if not constant:
+        raise ValueError("every test's input varies within its record: the model needs constant-input tests "
+                         f"(levels) to fit its parameters; tests: {[t.name for t in tests]}")
     with threadpool_limits(limits=1, user_api="blas"):
-        return _fit(model_name, tests, seed, dependence, fixed, input_lag_s, de_popsize, de_maxiter,
-                    points_per_cycle, progress)
+        result = _fit(model_name, constant, seed, dependence, fixed, input_lag_s or 0.0, de_popsize, de_maxiter,
+                      points_per_cycle, progress)
+        if varying and input_lag_s is None:
+            from identify.input_lag import fit_input_lag
+
+            lag = fit_input_lag(result.model, varying)
+            if lag is None:
+                result.warnings.append(f"input lag: not identified by the varying-input tests "
+                                       f"{[t.name for t in varying]} (the force error changes < 2 % with it)")
+            else:
+                result.model.input_lag_s = lag.tau_s
+                result.input_lag = lag
+                if lag.at_bound:
+                    result.warnings.append(f"input lag: {lag.tau_s:.4g} s is at a bound of its search range")
+        return result
 
 
 def _fit(model_name: str, tests: list[PreparedTest], seed: int, dependence: dict[str, str] | None,

@@ -12,7 +12,7 @@ from identify.export import build_export
 from identify.fitting import FitResult, fit
 from identify.models import MODEL_NAMES
 from identify.plots import c_eq_png, loops_png
-from identify.preprocess import PreparedTest, prepare
+from identify.preprocess import PreparedTest, input_span, prepare
 from identify.report import fit_report
 from identify.summary import level_summaries
 from identify.validation import compare_models, default_holdout, evaluate, predict, split
@@ -45,7 +45,10 @@ class IdentificationResult:
 
 
 def prepare_dataset(dataset: Dataset) -> list[PreparedTest]:
-    return [prepare(record) for record in dataset.tests]
+    """Prepare every test; a test whose input changes within it (by > 10 % of the levels' span) is marked
+    ``input_varies`` (see identify.input_lag)."""
+    span = input_span([record.level for record in dataset.tests])
+    return [prepare(record, input_span=span) for record in dataset.tests]
 
 
 def run_identification(sources: list[str | Path], model: str, data_dir: Path | None = None, seed: int = 0,
@@ -98,7 +101,7 @@ def run_identification(sources: list[str | Path], model: str, data_dir: Path | N
     export = build_export(result.model, result.to_dict(), train, dataset.input_name, dataset.input_unit,
                           dataset.provenance, metrics={"fitted_mean": mean,
                                                        "heldout_mean": heldout["mean"] if heldout else None},
-                          heldout_tests=held)
+                          heldout_tests=held, input_lag=result.input_lag)
     plots: dict[str, bytes] = {}
     if make_plots:
         report(0.98, "plotting")
@@ -119,5 +122,6 @@ def run_identification(sources: list[str | Path], model: str, data_dir: Path | N
             text += (f"    {c['model']:<9} params={c['n_params']:<3} AIC={c['aic']:.1f} BIC={c['bic']:.1f} "
                      f"train={c['train']['one_cycle_rmse_over_max']:.4f} held-out={held_txt}\n")
     report(1.0, "done")
-    return IdentificationResult(chosen, result, per_test, mean, heldout, comparison, level_summaries(tests),
+    return IdentificationResult(chosen, result, per_test, mean, heldout, comparison,
+                                level_summaries([t for t in tests if not t.input_varies]),
                                 export, plots, text, warnings, tests)

@@ -19,6 +19,7 @@ from identify.errors import DataError
 MIN_STEADY_CYCLES = 2
 CUTOFF_HARMONICS = 50.0  # low-pass cut-off as a multiple of the drive frequency
 STEADY_TOLERANCE = 0.10  # a cycle whose amplitude or energy deviates more than 10 % from the median is not steady
+VARYING_FRACTION = 0.1  # an input whose 1..99 % range exceeds 10 % of the dataset's input span varies
 DRIFT_WARNING = 0.05  # warn when the energy per cycle changes more than 5 % (of its median) over the steady cycles
 
 
@@ -45,6 +46,7 @@ class PreparedTest:
     source: str = ""
     provenance: dict = field(default_factory=dict)
     energy_drift: float = 0.0  # (last - first steady cycle's dissipated energy) / their median
+    input_varies: bool = False  # the input changes within the record (used for the input lag, not the fit)
     warnings: list[str] = field(default_factory=list)
 
     def cycle_slice(self, k: int) -> slice:
@@ -101,9 +103,27 @@ def _sine_phase(time_s: np.ndarray, x: np.ndarray, f: float) -> tuple[np.ndarray
     return w * time_s + phi, float(np.hypot(a, b)), float(c)
 
 
+def input_span(levels: list[float]) -> float:
+    """The dataset's input span: the range of its nominal levels (else the largest |level|, else 1)."""
+    span = max(levels) - min(levels) if levels else 0.0
+    return span if span > 0 else (max((abs(u) for u in levels), default=0.0) or 1.0)
+
+
+def input_varies(input_u: np.ndarray, span: float) -> bool:
+    """Whether the control input changes within a record by more than VARYING_FRACTION of ``span``
+    (its 1..99 % percentile range, so that sensor noise and single spikes do not count)."""
+    lo, hi = np.percentile(np.asarray(input_u, float), [1.0, 99.0])
+    return bool(hi - lo > VARYING_FRACTION * span)
+
+
 def prepare(record: TestRecord, cutoff_harmonics: float = CUTOFF_HARMONICS,
-            min_steady_cycles: int = MIN_STEADY_CYCLES, filter_force: bool = False) -> PreparedTest:
+            min_steady_cycles: int = MIN_STEADY_CYCLES, filter_force: bool = False,
+            input_span: float | None = None) -> PreparedTest:
     """Filter, centre, segment and select the steady cycles of one test.
+
+    ``input_span``: the dataset's range of input levels; a record whose input changes by more than 10 %
+    of it (``input_varies``) is a varying-input test: its steady cycles are chosen by
+    amplitude only (its energy per cycle changes with the input by design) and no drift warning is given.
 
     Displacement and velocity are low-passed (zero phase, 4th-order Butterworth at ``cutoff_harmonics``
     times the drive frequency, capped at 0.45x Nyquist); the force is kept as measured unless
@@ -143,9 +163,10 @@ def prepare(record: TestRecord, cutoff_harmonics: float = CUTOFF_HARMONICS,
     candidates = list(range(1, n_cycles)) if n_cycles > min_steady_cycles else list(range(n_cycles))
     med_a = np.median(amplitudes[candidates])
     med_e = np.median(energies[candidates])
+    varies = input_span is not None and input_varies(record.input_u, input_span)
     steady = [k for k in candidates
               if abs(amplitudes[k] - med_a) <= STEADY_TOLERANCE * med_a
-              and abs(energies[k] - med_e) <= STEADY_TOLERANCE * max(abs(med_e), 1e-12)]
+              and (varies or abs(energies[k] - med_e) <= STEADY_TOLERANCE * max(abs(med_e), 1e-12))]
     steady = _longest_consecutive(steady)
     if len(steady) < min_steady_cycles:
         raise DataError(src, "force", f"fewer than {min_steady_cycles} steady cycles: {len(steady)} of "
@@ -154,7 +175,7 @@ def prepare(record: TestRecord, cutoff_harmonics: float = CUTOFF_HARMONICS,
     steady_energy = energies[steady]
     drift = float((steady_energy[-1] - steady_energy[0]) / max(abs(np.median(steady_energy)), 1e-12))
     warnings = []
-    if abs(drift) > DRIFT_WARNING:
+    if abs(drift) > DRIFT_WARNING and not varies:
         warnings.append(f"{src}, column force: not stationary: the energy dissipated per cycle changes "
                         f"{100 * drift:+.1f} % over the {len(steady)} steady cycles (warning above "
                         f"{100 * DRIFT_WARNING:.0f} %): the damper had not settled (temperature, or the previous "
@@ -168,7 +189,7 @@ def prepare(record: TestRecord, cutoff_harmonics: float = CUTOFF_HARMONICS,
         amplitude_m=float(np.median(amplitudes[steady])), cycle_starts=starts, steady=steady,
         velocity_measured=measured, nominal_frequency_hz=nominal_freq,
         nominal_amplitude_m=record.amplitude_m, displacement_offset_m=offset, temperature_c=temps, source=src,
-        provenance=dict(record.provenance), energy_drift=drift, warnings=warnings,
+        provenance=dict(record.provenance), energy_drift=drift, warnings=warnings, input_varies=varies,
     )
 
 

@@ -13,6 +13,16 @@ def _fmt(x: float) -> str:
     return f"{x:.6g}"
 
 
+def _input_lag_line(result: FitResult) -> str:
+    lag = result.input_lag
+    if lag is None:
+        return (f"    input lag tau = {result.model.input_lag_s:g} s (given to the fit; not identified: that needs "
+                "tests whose input changes during the motion)")
+    return (f"    input lag tau = {1e3 * lag.tau_s:.4g} ms +/- {1e3 * lag.stderr_s:.2g} ms (1 se), 95 % "
+            f"[{1e3 * lag.ci95_s[0]:.4g}, {1e3 * lag.ci95_s[1]:.4g}] ms; identified from {len(lag.tests)} "
+            f"varying-input test(s): error {lag.cost:.4g} vs {lag.cost_without_lag:.4g} without the lag")
+
+
 def fit_report(result: FitResult, input_name: str = "input", input_unit: str = "",
                per_test: list[dict] | None = None, heldout: list[dict] | None = None,
                extra: list[str] | None = None) -> str:
@@ -22,7 +32,7 @@ def fit_report(result: FitResult, input_name: str = "input", input_unit: str = "
              + ", ".join(f"{u:g}" for u in m.levels),
              "    dependence on the input: " + (", ".join(f"{k}: {v}" for k, v in m.dependence.items()) or "none")
              + ("; fixed: " + ", ".join(f"{k}={v:g}" for k, v in m.fixed.items()) if m.fixed else ""),
-             f"    input lag tau = {m.input_lag_s:g} s",
+             _input_lag_line(result),
              "[[Fit Statistics]]",
              f"    # fitting method   = differential_evolution (seed {result.seed}) + least_squares (trf)",
              f"    # function evals   = {result.nfev} (record simulations)",

@@ -1,0 +1,113 @@
+"""The input lag, identified from a test whose input switches while the damper moves (known truth)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from id_synth import SCALES, force_noise, sine, synthetic_tests, write_run
+
+from identify.jobs import run_identification
+from identify.models import DamperModel
+
+TRUE_LAG_S = 0.02
+RATE_HZ = 400.0
+
+
+def _model(name: str = "viscous") -> DamperModel:
+    if name == "viscous":
+        model = DamperModel.create("viscous", SCALES, [0.0, 1.0], dependence={"c": "linear"},
+                                   input_lag_s=TRUE_LAG_S)
+        model.values = {"c[u=0]": 2000.0, "c[u=1]": 9000.0, "f0": 5.0}
+        return model
+    model = DamperModel.create("bingham", SCALES, [0.0, 1.0], dependence={"fc": "linear", "c0": "linear"},
+                               input_lag_s=TRUE_LAG_S)
+    model.values = {"fc[u=0]": 50.0, "fc[u=1]": 400.0, "c0[u=0]": 1000.0, "c0[u=1]": 3000.0, "f0": 5.0}
+    return model
+
+
+def _switching_test(model: DamperModel, seed: int, half_period_s: float = 0.35):
+    """1 Hz, 10 mm sine for 6 cycles; the input square-waves 0 <-> 1 every ``half_period_s`` (not a
+    multiple of the drive period, so the switches fall at every phase). 1 % white force noise."""
+    t, x, v = sine(0.01, 1.0, cycles=6.0, points_per_cycle=int(RATE_HZ))
+    u = (np.floor(t / half_period_s) % 2).astype(float)
+    f = model.simulate(t, x, v, u)
+    f = f + force_noise(np.random.default_rng(seed), len(t), 0.01 * np.max(np.abs(f)), RATE_HZ)
+    return ("switching", t, x, v, f, u, 0.01, 1.0)
+
+
+def _run(tmp_path: Path, model: DamperModel, with_switching: bool, seed: int = 3) -> Path:
+    conditions = [(u, 0.01, f) for u in (0.0, 1.0) for f in (0.5, 1.5)]
+    tests = synthetic_tests(model, conditions, noise_frac=0.01, seed=seed, cycles=4.0, points_per_cycle=400)
+    if with_switching:
+        tests.append(_switching_test(model, seed + 100))
+    return write_run(tmp_path, tests)
+
+
+@pytest.mark.parametrize("name", ["viscous", "bingham"])
+def test_lag_identified_from_a_switching_test_within_its_interval(tmp_path: Path, name: str) -> None:
+    run_dir = _run(tmp_path, _model(name), with_switching=True)
+    result = run_identification([run_dir], name, make_plots=False)
+    lag = result.fit.input_lag
+    assert lag is not None and len(lag.tests) == 1
+    assert lag.ci95_s[0] <= TRUE_LAG_S <= lag.ci95_s[1], lag
+    assert lag.tau_s == pytest.approx(TRUE_LAG_S, rel=0.03)
+    assert 0 < lag.stderr_s < 0.2 * TRUE_LAG_S
+    assert lag.cost < 0.5 * lag.cost_without_lag  # the lag explains most of the switching test's error
+    assert result.fit.model.input_lag_s == lag.tau_s
+    export = result.controller_export
+    assert export["input_lag_identified"] is True and export["input_lag_s"] == lag.tau_s
+    assert export["input_lag_fit"]["ci95_s"] == list(lag.ci95_s)
+    # the varying-input test is in the metrics, but not in the per-level c_eq table nor the fit
+    varying = [t.name for t in result.tests if t.input_varies]
+    assert len(varying) == 1 and varying[0] not in result.fit.tests
+    assert varying[0] not in [row["test"] for row in export["c_eq_table"]]
+    assert varying[0] in [row["test"] for row in result.per_test]
+    assert "input lag tau = " in result.report_text and "identified from 1 varying-input test" in result.report_text
+    json.dumps(export)  # JSON-able
+
+
+def test_constant_inputs_do_not_identify_the_lag_and_a_given_lag_is_kept(tmp_path: Path) -> None:
+    run_dir = _run(tmp_path / "constant", _model(), with_switching=False)
+    result = run_identification([run_dir], "viscous", make_plots=False)
+    assert result.fit.input_lag is None and result.controller_export["input_lag_identified"] is False
+    assert result.fit.model.input_lag_s == 0.0
+    assert "not identified" in result.report_text
+    given = run_identification([_run(tmp_path / "given", _model(), with_switching=True)], "viscous",
+                               make_plots=False, input_lag_s=0.005)
+    assert given.fit.input_lag is None and given.fit.model.input_lag_s == 0.005
+
+
+def test_only_varying_input_tests_is_a_clear_error(tmp_path: Path) -> None:
+    run_dir = write_run(tmp_path, [_switching_test(_model(), 1)])
+    with pytest.raises(ValueError, match="needs constant-input tests"):
+        run_identification([run_dir], "viscous", make_plots=False)
+
+
+def test_lag_from_an_external_file_with_an_input_column(tmp_path: Path) -> None:
+    """An engineer's own files: text columns time, displacement (mm), velocity (mm/s), force (N) and the
+    measured current (mA) per sample, described by a manifest; the CLI reports and exports the lag."""
+    import subprocess
+    import sys
+
+    model = _model("bingham")
+    tests = synthetic_tests(model, [(u, 0.01, f) for u in (0.0, 1.0) for f in (0.5, 1.5)], seed=8, cycles=4.0)
+    tests.append(_switching_test(model, 9))
+    lines = ['name = "own rig"', "[input]", 'name = "current"', 'unit = "A"', "[format]", 'kind = "text"',
+             'columns = ["time", "displacement", "velocity", "force", "input"]',
+             'units = { time = "s", displacement = "mm", velocity = "mm/s", force = "N", input = "mA" }']
+    for name, t, x, v, f, u, _amplitude, freq in tests:
+        np.savetxt(tmp_path / f"{name}.txt", np.column_stack([t, x * 1e3, v * 1e3, f, u * 1e3]))
+        lines += ["[[tests]]", f'file = "{name}.txt"', f"input = {float(u[0])!r}", f"frequency_hz = {freq!r}"]
+    (tmp_path / "manifest.toml").write_text("\n".join(lines) + "\n")
+    out = tmp_path / "model.json"
+    done = subprocess.run([sys.executable, "-m", "pzdrig.cli", "identify", str(tmp_path / "manifest.toml"),
+                           "--model", "bingham", "--out", str(out)], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert "identified from 1 varying-input test" in done.stdout
+    export = json.loads(out.read_text())
+    assert export["input_lag_identified"] is True
+    lo, hi = export["input_lag_fit"]["ci95_s"]
+    assert lo <= TRUE_LAG_S <= hi and export["input_lag_fit"]["tests"] == ["switching"]

@@ -2,8 +2,8 @@
 
 Field limits that do not depend on the rig are in the schema (voltage -20..150 V, sample rate
 <= 5000 Hz, 1..max steps). ``check_against_rig`` adds the rig's own limits (stroke, peak velocity
-2*pi*f*A, link sample rate) and the total duration. Every problem is a ``LimitError`` that names
-the field and the limit.
+2*pi*f*A, link sample rate), a voltage switch's half period below its step's duration, and the
+total duration. Every problem is a ``LimitError`` that names the field and the limit.
 """
 
 from __future__ import annotations
@@ -23,6 +23,8 @@ LINK_SAMPLE_RATE_MAX_HZ = 5000.0  # SAMPLE_CONFIG.sample_rate_hz in the DBC
 MAX_STEPS = 200
 CAN_BITS_PER_SAMPLE_FRAME = 135  # 8-byte classic frame, 11-bit id, worst-case bit stuffing
 CAN_BUS_LOAD_BUDGET = 0.8
+HALF_PERIOD_MIN_S = 0.05  # 2.5 of the engine's 20 ms loop periods
+HALF_PERIOD_MAX_S = 60.0
 
 
 class SineExcitation(BaseModel):
@@ -54,12 +56,23 @@ class TemperatureWindow(BaseModel):
         return self
 
 
+class VoltageSwitch(BaseModel):
+    """Alternate the setpoint during the step's motion: the step's voltage_v for half_period_s, then
+    this voltage_v for half_period_s, and so on (from the sine command to the last recorded cycle)."""
+
+    model_config = ConfigDict(extra="forbid")
+    voltage_v: float = Field(ge=VOLTAGE_MIN_V, le=VOLTAGE_MAX_V, description="the other stack voltage, V")
+    half_period_s: float = Field(ge=HALF_PERIOD_MIN_S, le=HALF_PERIOD_MAX_S,
+                                 description="s at each voltage, below the step's duration")
+
+
 class SequenceStep(BaseModel):
     model_config = ConfigDict(extra="forbid")
     voltage_v: float = Field(ge=VOLTAGE_MIN_V, le=VOLTAGE_MAX_V, description="piezo stack voltage, V")
     excitation: SineExcitation
     warmup_cycles: int = Field(2, ge=0, le=1000, description="cycles run but not recorded")
     cycles: int = Field(5, ge=1, le=4000, description="recorded cycles")
+    voltage_switch: VoltageSwitch | None = Field(None, description="switch the voltage while the actuator runs")
 
     @property
     def duration_s(self) -> float:
@@ -132,6 +145,12 @@ def check_against_rig(sequence: Sequence, envelope: RigEnvelope, max_steps: int 
             errors.append(LimitError(f"steps[{index}].excitation.frequency_hz",
                                      f"peak velocity 2*pi*f*A = {excitation.peak_velocity_mm_s:.1f} mm/s exceeds "
                                      f"the actuator's {velocity_mm_s:g} mm/s", velocity_mm_s))
+        switch = step.voltage_switch
+        if switch is not None and switch.half_period_s >= step.duration_s:
+            errors.append(LimitError(f"steps[{index}].voltage_switch.half_period_s",
+                                     f"{switch.half_period_s:g} s is not below the step's duration "
+                                     f"(warmup_cycles + cycles) / frequency_hz = {step.duration_s:g} s",
+                                     step.duration_s))
     if sequence.duration_s > max_duration_s:
         errors.append(LimitError("steps", f"total duration {sequence.duration_s:.0f} s exceeds "
                                  f"{max_duration_s:.0f} s", max_duration_s))

@@ -4,7 +4,9 @@
 arithmetic. ``time_s`` is the rig's own sample clock: unwrapped ``sample_counter`` / ``sample_rate_hz``, starting
 from the counter value of the run's first sample (so its origin is the rig's counter phase, not 0),
 which makes a replay of the CAN log give the same times. Each recorded row carries the last measured amplifier voltage
-and the last RIG_STATUS damper temperature, set from the engine's poller.
+and the last RIG_STATUS damper temperature, set from the engine's poller. ``last_time_s`` is the
+``time_s`` of the last sample received (recorded or not): a single float attribute stored on the reader
+thread, so another thread reads a whole, current value without taking the lock.
 """
 
 from __future__ import annotations
@@ -64,6 +66,7 @@ class Capture:
         self.samples_seen = 0
         self.samples_recorded = 0
         self.last_sample_host_s: float | None = None
+        self.last_time_s: float | None = None  # rig-clock time of the last sample received, s
 
     # called on the reader thread ----------------------------------------------------------------
     def on_sample(self, sample: Any) -> None:
@@ -82,6 +85,7 @@ class Capture:
         self.samples_seen += 1
         self.last_sample_host_s = sample.host_time_s
         time_s = self._unwrapped / self.sample_rate_hz
+        self.last_time_s = time_s  # one attribute store: other threads read it without the lock
         window = self._window
         if window is None or window.done.is_set() or sample.host_time_s < window.not_before_s:
             return

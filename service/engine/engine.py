@@ -4,8 +4,9 @@ A worker thread executes runs. Request threads only set flags (pause, hold, resu
 wake the worker, except ``estop`` which calls ``Rig.estop`` directly, bypassing the queue.
 Each step: set voltage -> wait settled (+ temperature window) -> start sine (warm-up + recorded +
 one run-out cycle) -> discard warm-up samples -> record samples -> wait for the rig to finish the
-run-out cycle (it stops at the offset by itself) -> hold. ``finally`` always calls
-``Rig.safe_state``.
+run-out cycle (it stops at the offset by itself) -> hold. A step with ``voltage_switch`` alternates
+the setpoint during warm-up and recorded cycles (``voltage_switch.VoltageSchedule``, no settling wait)
+and lists the commands in its step document. ``finally`` always calls ``Rig.safe_state``.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from service.engine.capture import Capture, CounterGap
 from service.engine.documents import SAMPLE_DATA_KEYS, DocumentRouter
 from service.engine.live import LiveHub
 from service.engine.states import TERMINAL_STATES, InvalidTransition, RunState, RunStateMachine
+from service.engine.voltage_switch import VoltageSchedule
 from service.sequences import Sequence
 from service.storage.db import Database
 from service.storage.run_store import (
@@ -46,6 +48,7 @@ RUN_OUT_CYCLES = 1  # commanded after the recorded cycles, so the stop (and comm
 STALE_SAMPLES_S = 1.0
 PROGRESS_PERIOD_S = 0.25
 POLL_PERIOD_S = 0.2
+LOOP_PERIOD_S = 0.02  # the step's wait loop wakes at least this often (checks, voltage switches)
 
 
 class RunAborted(Exception):
@@ -510,15 +513,18 @@ class RunEngine:
         start_time = time.time()
         total_cycles = step.warmup_cycles + step.cycles + RUN_OUT_CYCLES
         window = capture.begin_step(index, discard, record, not_before_s=time.monotonic())
+        schedule = self._schedule(step, window.not_before_s, capture)
         try:
             self.rig.start_sine(excitation.amplitude_mm * 1e-3, excitation.frequency_hz,
                                 excitation.offset_mm * 1e-3,
                                 cycles=total_cycles if total_cycles <= MAX_WIRE_CYCLES else 0)
             deadline = time.monotonic() + (discard + record) / rate * 1.25 + 5.0
             next_progress = 0.0
-            while not window.done.wait(0.02):
+            while not window.done.wait(self._wait_s(schedule)):
                 self._check(run)
                 now = time.monotonic()
+                if schedule is not None:
+                    self._switch_voltage(run, index, schedule, capture, now)
                 last = self.last_sample_host_s
                 if last is None or now - last > STALE_SAMPLES_S:
                     if now - window.not_before_s > STALE_SAMPLES_S:
@@ -561,9 +567,53 @@ class RunEngine:
             "damper_temperature_start_c": temperature_start, "damper_temperature_end_c": temperature_end,
             "samples": window.recorded, "discarded_samples": window.discarded,
             "first_time_s": window.first_time_s, "last_time_s": window.last_time_s,
+            **self._switch_document(step, schedule),
         })
         run.progress = sum(s.duration_s for s in sequence.steps[: index + 1]) / sequence.duration_s
         self._publish_progress(run, index, None)
+
+    @staticmethod
+    def _schedule(step: Any, start_s: float, capture: Capture) -> VoltageSchedule | None:
+        """The switching schedule of ``step`` (None without ``voltage_switch``); its first command is
+        the step's voltage, already set and settled, timed at the last sample before the sine."""
+        switch = step.voltage_switch
+        if switch is None:
+            return None
+        schedule = VoltageSchedule(step.voltage_v, switch.voltage_v, switch.half_period_s, start_s)
+        schedule.record(step.voltage_v, capture.last_time_s)
+        return schedule
+
+    @staticmethod
+    def _wait_s(schedule: VoltageSchedule | None) -> float:
+        """The wait loop's sleep: 20 ms, or less so that the loop wakes when the next switch is due."""
+        if schedule is None:
+            return LOOP_PERIOD_S
+        return min(LOOP_PERIOD_S, max(0.0, schedule.seconds_to_next(time.monotonic())))
+
+    def _switch_voltage(self, run: ActiveRun, index: int, schedule: VoltageSchedule, capture: Capture,
+                        now: float) -> None:
+        """Send the setpoint that is due (no settling wait) and record it on the samples' clock."""
+        voltage_v = schedule.due(now)
+        if voltage_v is None:
+            return
+        time_s = capture.last_time_s  # read before the command: the switch is at or after this sample
+        try:
+            self.rig.set_voltage(voltage_v)
+        except Exception as exc:
+            self._check(run)  # an abort or a rig fault (e.g. the e-stop that refused it) comes first
+            raise RunFailed(f"steps[{index}].voltage_switch: setting {voltage_v} V (switch {schedule.index}) "
+                            f"failed: {type(exc).__name__}: {exc}") from exc
+        schedule.record(voltage_v, time_s)
+        if schedule.commands[0]["time_s"] is None:  # no sample before the sine: the step's first one
+            schedule.commands[0]["time_s"] = time_s
+
+    @staticmethod
+    def _switch_document(step: Any, schedule: VoltageSchedule | None) -> dict[str, Any]:
+        """The step document's switching keys: none for a step without ``voltage_switch``."""
+        if schedule is None:
+            return {}
+        return {"voltage_switch": step.voltage_switch.model_dump(mode="json"),
+                "voltage_commands": list(schedule.commands)}
 
     @staticmethod
     def _step_row(index: int, step: Any, state: str, window: Any, start_time: float,

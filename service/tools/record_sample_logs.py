@@ -1,10 +1,14 @@
 """Record ``sample_logs/``: the characterisation sweep on the in-process simulated rig.
 
     python -m service.tools.record_sample_logs [--out sample_logs] [--voltages 8] [--cycles 4]
+    python -m service.tools.record_sample_logs --voltage-switch-v 150 --half-period-s 0.5   # input lag
 
 Runs the "characterisation" template (1 Hz, 22 mm, -20..150 V, 1 kHz) through the real run engine,
 then copies the run directory (run.json, samples/, can.blf) to ``<out>/<name>/`` and adds
-``data.csv`` (the CSV export).
+``data.csv`` (the CSV export). With ``--voltage-switch-v V --half-period-s S`` every step alternates
+between its own voltage and V every S seconds while the actuator runs (default name
+``input-lag-sim``); run.json's step documents then list the ``voltage_commands``. The sequence is
+checked against the rig's limits first (the same check as the API's).
 """
 
 from __future__ import annotations
@@ -18,20 +22,40 @@ from pathlib import Path
 
 from service.exports import iter_csv
 from service.runtime import Service, new_run_id
-from service.sequences import CharacterisationTemplate
+from service.sequences import CharacterisationTemplate, Sequence
 from service.settings import Settings
 from service.storage.run_store import run_dir
 
 TERMINAL = {"completed", "aborted", "failed", "interrupted"}
 
 
-def record(out: Path, name: str, voltages: int, cycles: int, warmup_cycles: int, sample_rate_hz: float) -> Path:
+def characterisation(name: str, voltages: int, cycles: int, warmup_cycles: int, sample_rate_hz: float,
+                     voltage_switch_v: float | None = None, half_period_s: float | None = None) -> Sequence:
+    """The characterisation template; with a switch voltage, every step alternates (both or neither)."""
+    if (voltage_switch_v is None) != (half_period_s is None):
+        raise ValueError("--voltage-switch-v and --half-period-s go together (give both or neither)")
     sequence = CharacterisationTemplate(name=name, damper_id="pzd-sim", voltage_steps=voltages, cycles=cycles,
                                         warmup_cycles=warmup_cycles, sample_rate_hz=sample_rate_hz).build()
+    if voltage_switch_v is None:
+        return sequence
+    data = sequence.model_dump(mode="json")
+    data["note"] += f", switching to {voltage_switch_v:g} V every {half_period_s:g} s"
+    for step in data["steps"]:
+        step["voltage_switch"] = {"voltage_v": voltage_switch_v, "half_period_s": half_period_s}
+    return Sequence.model_validate(data)
+
+
+def record(out: Path, name: str, voltages: int, cycles: int, warmup_cycles: int, sample_rate_hz: float,
+           voltage_switch_v: float | None = None, half_period_s: float | None = None) -> Path:
+    sequence = characterisation(name, voltages, cycles, warmup_cycles, sample_rate_hz, voltage_switch_v,
+                                half_period_s)
     with tempfile.TemporaryDirectory(prefix="pzdrig-sample-logs-") as tmp:
         service = Service.build(Settings(data_dir=Path(tmp), sim=True))
         service.start()
         try:
+            errors = service.check_sequence(sequence)
+            if errors:
+                raise ValueError("; ".join(f"{error} (limit {error.limit:g})" for error in errors))
             run_id = new_run_id()
             service.engine.submit(run_id, sequence, "record_sample_logs")
             deadline = time.monotonic() + sequence.duration_s * 2 + 60
@@ -57,13 +81,23 @@ def record(out: Path, name: str, voltages: int, cycles: int, warmup_cycles: int,
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("sample_logs"))
-    parser.add_argument("--name", default="characterisation-sim")
+    parser.add_argument("--name", default=None, help="characterisation-sim, or input-lag-sim when switching")
     parser.add_argument("--voltages", type=int, default=8, help="voltage steps from -20 to 150 V")
     parser.add_argument("--cycles", type=int, default=4, help="recorded cycles per voltage")
     parser.add_argument("--warmup-cycles", type=int, default=2)
     parser.add_argument("--sample-rate-hz", type=float, default=1000.0)
+    parser.add_argument("--voltage-switch-v", type=float, default=None,
+                        help="V: every step alternates between its voltage and this one (-20..150 V)")
+    parser.add_argument("--half-period-s", type=float, default=None,
+                        help="s at each voltage when switching (0.05..60 s, below the step's duration)")
     args = parser.parse_args(argv)
-    target = record(args.out, args.name, args.voltages, args.cycles, args.warmup_cycles, args.sample_rate_hz)
+    name = args.name or ("characterisation-sim" if args.voltage_switch_v is None else "input-lag-sim")
+    try:
+        sequence_args = (args.voltages, args.cycles, args.warmup_cycles, args.sample_rate_hz)
+        characterisation(name, *sequence_args, args.voltage_switch_v, args.half_period_s)  # bad input: no sim
+        target = record(args.out, name, *sequence_args, args.voltage_switch_v, args.half_period_s)
+    except ValueError as exc:  # pydantic's ValidationError is one too: it names the field and the limit
+        parser.error(str(exc))
     size = sum(p.stat().st_size for p in target.rglob("*") if p.is_file())
     print(f"recorded {target} ({size / 1e6:.2f} MB)")
     return 0

@@ -195,6 +195,24 @@ def load_manifest(manifest_path: str | Path) -> Dataset:
 RUN_COLUMNS = ("time_s", "displacement_m", "velocity_m_s", "force_n", "voltage_v", "damper_temperature_c", "step")
 
 
+def commanded_input(time_s: np.ndarray, commands: list, source: str, step_index: int) -> np.ndarray:
+    """The setpoint in force at each sample: the last of ``commands`` ([{"time_s", "voltage_v"}], rig
+    clock, in order) at or before the sample's time (the first command before its time)."""
+    where = f"steps[{step_index}].voltage_commands"
+    try:
+        times = np.array([float(c["time_s"]) for c in commands])
+        volts = np.array([float(c["voltage_v"]) for c in commands])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise DataError(source, where, f"each entry needs numeric 'time_s' and 'voltage_v' ({exc})") from None
+    if not (np.all(np.isfinite(times)) and np.all(np.isfinite(volts))):
+        raise DataError(source, where, "non-finite time_s or voltage_v")
+    if np.any(np.diff(times) < 0):
+        i = int(np.argmax(np.diff(times) < 0)) + 1
+        raise DataError(source, where, f"time_s decreases at entry {i} ({times[i - 1]:g} -> {times[i]:g} s)")
+    index = np.searchsorted(times, np.asarray(time_s, float), side="right") - 1
+    return volts[np.clip(index, 0, len(volts) - 1)]
+
+
 def load_run(run_dir: str | Path) -> Dataset:
     """Read a pzdrig run directory (run.json + samples/segment-*.parquet), one TestRecord per step."""
     run_path = Path(run_dir)
@@ -242,6 +260,11 @@ def load_run(run_dir: str | Path) -> Dataset:
         )
         if "voltage_v" in meta and "voltage_v" not in group:
             record.input_u = np.full(n, float(meta["voltage_v"]))
+        if meta.get("voltage_commands"):
+            # a step that switched the voltage during the motion: the input is the commanded setpoint
+            # (the measured voltage_v column is the amplifier poll, too coarse in time for the input lag)
+            record.input_u = commanded_input(record.time_s, meta["voltage_commands"], src, step_index)
+            record.provenance["input_source"] = "voltage_commands"
         check_raw_record(record)
         tests.append(record)
     if not tests:

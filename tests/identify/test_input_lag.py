@@ -111,3 +111,32 @@ def test_lag_from_an_external_file_with_an_input_column(tmp_path: Path) -> None:
     assert export["input_lag_identified"] is True
     lo, hi = export["input_lag_fit"]["ci95_s"]
     assert lo <= TRUE_LAG_S <= hi and export["input_lag_fit"]["tests"] == ["switching"]
+
+
+def test_lag_from_a_run_reads_the_commanded_voltage_not_the_polled_one(tmp_path: Path) -> None:
+    """A pzdrig run whose step switched the voltage during the motion: run.json's voltage_commands give
+    the input; the per-sample voltage_v (the amplifier poll, here every 50 ms) would not time it."""
+    from identify.dataset import load_run
+    from identify.errors import DataError
+
+    model = _model()
+    tests = synthetic_tests(model, [(u, 0.01, f) for u in (0.0, 1.0) for f in (0.5, 1.5)], seed=11, cycles=4.0)
+    name, t, x, v, f, u, amp, freq = _switching_test(model, 12)
+    polled = u[np.minimum((np.floor(t / 0.05) * 0.05 * RATE_HZ).astype(int), len(u) - 1)]  # sample-and-hold
+    polled = np.concatenate([np.zeros(20), polled[:-20]])  # ... and 50 ms late
+    run_dir = write_run(tmp_path, [*tests, (name, t, x, v, f, polled, amp, freq)])
+    doc = json.loads((run_dir / "run.json").read_text())
+    offset = doc["steps"][4]["start_time"]  # write_run's rig clock of that step
+    switches = np.flatnonzero(np.diff(u)) + 1
+    doc["steps"][4]["voltage_commands"] = [{"time_s": offset + float(t[0]), "voltage_v": float(u[0])}] + [
+        {"time_s": offset + float(t[i]) - 0.5 / RATE_HZ, "voltage_v": float(u[i])} for i in switches]
+    (run_dir / "run.json").write_text(json.dumps(doc))
+    record = load_run(run_dir).tests[4]
+    np.testing.assert_array_equal(record.input_u, u)
+    assert record.provenance["input_source"] == "voltage_commands"
+    lag = run_identification([run_dir], "viscous", make_plots=False).fit.input_lag
+    assert lag.ci95_s[0] <= TRUE_LAG_S <= lag.ci95_s[1]
+    doc["steps"][4]["voltage_commands"][2]["time_s"] = 0.0
+    (run_dir / "run.json").write_text(json.dumps(doc))
+    with pytest.raises(DataError, match=r"steps\[4\].voltage_commands.*time_s decreases at entry 2"):
+        load_run(run_dir)

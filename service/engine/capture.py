@@ -33,8 +33,9 @@ class StepWindow:
     not_before_s: float                  # host monotonic time of the waveform command
     recorded: int = 0
     discarded: int = 0
-    first_time_s: float | None = None
+    first_time_s: float | None = None    # first recorded sample (after the warm-up), rig clock, s
     last_time_s: float | None = None
+    motion_time_s: float | None = None   # first sample received after the waveform command, s
     done: threading.Event = field(default_factory=threading.Event)
 
 
@@ -89,6 +90,8 @@ class Capture:
         window = self._window
         if window is None or window.done.is_set() or sample.host_time_s < window.not_before_s:
             return
+        if window.motion_time_s is None:
+            window.motion_time_s = time_s
         if window.discarded < window.discard_samples:
             window.discarded += 1
             return

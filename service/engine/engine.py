@@ -513,7 +513,7 @@ class RunEngine:
         start_time = time.time()
         total_cycles = step.warmup_cycles + step.cycles + RUN_OUT_CYCLES
         window = capture.begin_step(index, discard, record, not_before_s=time.monotonic())
-        schedule = self._schedule(step, window.not_before_s, capture)
+        schedule = self._schedule(step, window.not_before_s)
         try:
             self.rig.start_sine(excitation.amplitude_mm * 1e-3, excitation.frequency_hz,
                                 excitation.offset_mm * 1e-3,
@@ -567,20 +567,20 @@ class RunEngine:
             "damper_temperature_start_c": temperature_start, "damper_temperature_end_c": temperature_end,
             "samples": window.recorded, "discarded_samples": window.discarded,
             "first_time_s": window.first_time_s, "last_time_s": window.last_time_s,
-            **self._switch_document(step, schedule),
+            **self._switch_document(step, schedule, window.motion_time_s),
         })
         run.progress = sum(s.duration_s for s in sequence.steps[: index + 1]) / sequence.duration_s
         self._publish_progress(run, index, None)
 
     @staticmethod
-    def _schedule(step: Any, start_s: float, capture: Capture) -> VoltageSchedule | None:
+    def _schedule(step: Any, start_s: float) -> VoltageSchedule | None:
         """The switching schedule of ``step`` (None without ``voltage_switch``); its first command is
-        the step's voltage, already set and settled, timed at the last sample before the sine."""
+        the step's voltage, already set and settled (its time is set with the step document)."""
         switch = step.voltage_switch
         if switch is None:
             return None
         schedule = VoltageSchedule(step.voltage_v, switch.voltage_v, switch.half_period_s, start_s)
-        schedule.record(step.voltage_v, capture.last_time_s)
+        schedule.record(step.voltage_v, None)
         return schedule
 
     @staticmethod
@@ -604,16 +604,16 @@ class RunEngine:
             raise RunFailed(f"steps[{index}].voltage_switch: setting {voltage_v} V (switch {schedule.index}) "
                             f"failed: {type(exc).__name__}: {exc}") from exc
         schedule.record(voltage_v, time_s)
-        if schedule.commands[0]["time_s"] is None:  # no sample before the sine: the step's first one
-            schedule.commands[0]["time_s"] = time_s
 
     @staticmethod
-    def _switch_document(step: Any, schedule: VoltageSchedule | None) -> dict[str, Any]:
-        """The step document's switching keys: none for a step without ``voltage_switch``."""
+    def _switch_document(step: Any, schedule: VoltageSchedule | None, motion_time_s: float | None) -> dict[str, Any]:
+        """The step document's switching keys (none for a step without ``voltage_switch``); the first
+        command is timed at the step's first sample after the sine command, ``motion_time_s``."""
         if schedule is None:
             return {}
-        return {"voltage_switch": step.voltage_switch.model_dump(mode="json"),
-                "voltage_commands": list(schedule.commands)}
+        commands = [dict(command) for command in schedule.commands]
+        commands[0]["time_s"] = motion_time_s
+        return {"voltage_switch": step.voltage_switch.model_dump(mode="json"), "voltage_commands": commands}
 
     @staticmethod
     def _step_row(index: int, step: Any, state: str, window: Any, start_time: float,

@@ -604,6 +604,8 @@ class RunEngine:
             raise RunFailed(f"steps[{index}].voltage_switch: setting {voltage_v} V (switch {schedule.index}) "
                             f"failed: {type(exc).__name__}: {exc}") from exc
         schedule.record(voltage_v, time_s)
+        if run.abort_reason is not None or run.failure is not None:
+            self._check(run)  # an e-stop sent while this command was on its way: safe state at once
 
     @staticmethod
     def _switch_document(step: Any, schedule: VoltageSchedule | None, motion_time_s: float | None) -> dict[str, Any]:

@@ -155,6 +155,18 @@ def test_abort_mid_switching_leaves_amplifier_at_0_v_and_actuator_held(api) -> N
     assert api.get(f"/runs/{run_id}/documents").json()["steps"] == []
 
 
+def test_estop_mid_switching_leaves_amplifier_at_0_v(api) -> None:
+    sim = api.service.sim
+    run_id = start(api, switching_sequence(cycles=40, half_period_s=0.3, plain_step_v=None))
+    api.wait(lambda: abs(sim.truth()["amplifier_voltage_v"] - HIGH_V) < 1.0, 20, "the switch voltage")
+    time.sleep(0.25)  # the next switch (back to LOW_V, then HIGH_V again) is near: e-stop around it
+    assert api.post("/rig/estop", role="viewer", json={"reason": "e-stop mid-switch"}).status_code == 202
+    assert api.wait_state(run_id, TERMINAL, 10)["state"] == "aborted"
+    time.sleep(0.5)  # no switch command after the e-stop re-energises the stack
+    truth = sim.truth()
+    assert abs(truth["amplifier_voltage_v"]) < 1.0 and truth["rig_state"] != 2, truth
+
+
 # the sample-log recorder -------------------------------------------------------------------------------
 def test_record_sample_logs_records_a_switching_characterisation(tmp_path: Path) -> None:
     from service.tools.record_sample_logs import characterisation, record

@@ -275,6 +275,11 @@ def sample_logs() -> dict:
     from identify.export import model_c_eq
 
     out = {}
+    lag_runs = [r for r in runs if any(s.get("voltage_commands") for s in json.loads((r / "run.json").read_text())
+                                       .get("steps", []))]
+    runs = [r for r in runs if r not in lag_runs]
+    for run in lag_runs:
+        out[run.name] = input_lag_against_truth(run, runs)
     for run in runs:
         data = load_sources([run])
         tests = prepare_dataset(data)
@@ -295,6 +300,41 @@ def sample_logs() -> dict:
             print(f"  {name:<9} fit {elapsed:6.2f} s  {KEY} {mean[KEY]:.4f}  c_eq vs simulator truth: max |err| "
                   f"{100 * np.max(np.abs(errs)):.2f} %")
     return out
+
+
+def input_lag_against_truth(lag_run: Path, level_runs: list[Path]) -> dict:
+    """The input lag identified from a run that switches the voltage during the motion (levels from the
+    constant-voltage runs), against the lag the simulator's own noise-free chain implies for the same
+    model (rig.sim.response: amplifier slew, stack lag, valve; no command transit)."""
+    import copy
+
+    from identify.dataset import load_run
+    from identify.input_lag import fit_input_lag
+    from rig.sim.response import run_truth_forces
+
+    tests = prepare_dataset(load_sources([*level_runs, lag_run]))
+    t0 = time.perf_counter()
+    result = fit("spencer", tests, seed=0)
+    elapsed = time.perf_counter() - t0
+    lag = result.input_lag
+    print(f"== sample_logs/{lag_run.name}: spencer fit {elapsed:.2f} s with {[r.name for r in level_runs]}")
+    if lag is None:
+        print("  input lag: not identified")
+        return {"identified": False}
+    records = load_run(lag_run).tests
+    truth = run_truth_forces(json.loads((lag_run / "run.json").read_text())["steps"], records)
+    by_name = {t.name: t for t in tests}
+    truth_tests = []
+    for record, force in zip(records, truth, strict=True):
+        if by_name[record.name].input_varies:
+            truth_tests.append(copy.copy(by_name[record.name]))
+            truth_tests[-1].force_n = force
+    equivalent = fit_input_lag(result.model, truth_tests)
+    print(f"  input lag identified {1e3 * lag.tau_s:.2f} ms (se {1e3 * lag.stderr_s:.2f}, 95 % "
+          f"{1e3 * lag.ci95_s[0]:.2f}..{1e3 * lag.ci95_s[1]:.2f}) from {len(lag.tests)} switching steps; the "
+          f"simulator's chain implies {1e3 * equivalent.tau_s:.2f} ms (the rest: the command path)")
+    return {"identified": True, "tau_s": lag.tau_s, "stderr_s": lag.stderr_s, "ci95_s": list(lag.ci95_s),
+            "truth_equivalent_tau_s": equivalent.tau_s, "fit_time_s": elapsed}
 
 
 def baseline_subprocess(args: argparse.Namespace) -> dict:
@@ -319,7 +359,12 @@ def main() -> int:
                         help="the baseline's finite-difference step in the unit box (pzdrig's own step is 1e-6)")
     parser.add_argument("--baseline-levels", default="0,1",
                         help="input levels (A) of the real-data tests in the baseline comparison, comma-separated")
+    parser.add_argument("--sample-logs-only", action="store_true",
+                        help="only the simulated-rig sample_logs (c_eq against the truth, the input lag)")
     args = parser.parse_args()
+    if args.sample_logs_only:
+        print(json.dumps({"bench": "identify", "sample_logs": sample_logs()}))
+        return 0
     if MANIFEST.is_file():
         fit("spencer", prepare_dataset(load_manifest(MANIFEST))[:2], seed=0, de_maxiter=1)  # warm the numba cache
     report: dict = {"bench": "identify"}

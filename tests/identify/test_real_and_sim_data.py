@@ -67,3 +67,42 @@ def test_sim_rig_c_eq_within_5_percent_of_truth():
         errors.append(row["c_eq_model_n_s_per_m"] / truth - 1.0)
     assert len(errors) >= 2
     assert np.max(np.abs(errors)) < 0.05, f"c_eq relative errors {np.round(errors, 4)}"
+
+
+LAG_RUN = REPO / "sample_logs" / "input-lag-sim"
+
+
+def test_sim_rig_input_lag_matches_the_simulator_truth():
+    """sample_logs/input-lag-sim switches the stack between each characterisation voltage and 77.143 V
+    every 0.35 s while the actuator runs; with characterisation-sim for the levels, the identified input
+    lag agrees with the lag that the simulator's own noise-free chain (amplifier slew, stack lag, valve)
+    implies for the same model: its 95 % interval holds it."""
+    if not ((SIM_RUN / "run.json").is_file() and (LAG_RUN / "run.json").is_file()):
+        pytest.skip(f"no simulated-rig runs at {SIM_RUN} and {LAG_RUN}")
+    response = pytest.importorskip("rig.sim.response", reason="rig.sim (simulator truth) not available")
+    import copy
+    import json
+
+    from identify.dataset import load_run
+    from identify.input_lag import fit_input_lag
+
+    result = run_identification([SIM_RUN, LAG_RUN], "spencer", None, seed=0, make_plots=False)
+    lag = result.fit.input_lag
+    assert lag is not None and len(lag.tests) == 7  # the 77.143 V step does not switch
+    assert result.controller_export["input_lag_identified"] is True
+    # the simulator's truth for the same commands and motion
+    records = load_run(LAG_RUN).tests
+    truth = response.run_truth_forces(json.loads((LAG_RUN / "run.json").read_text())["steps"], records)
+    prepared = {t.name: t for t in result.tests}
+    truth_tests = []
+    for record, force in zip(records, truth, strict=True):
+        test = prepared[record.name]
+        steady = test.steady_slice
+        # the truth reproduces the recorded force to the sensor noise (a check of the truth itself)
+        assert np.sqrt(np.mean((test.force_n[steady] - force[steady]) ** 2)) < 0.03 * np.max(np.abs(test.force_n))
+        if test.input_varies:
+            truth_tests.append(copy.copy(test))
+            truth_tests[-1].force_n = force
+    equivalent = fit_input_lag(result.fit.model, truth_tests)
+    assert lag.ci95_s[0] <= equivalent.tau_s <= lag.ci95_s[1], (lag, equivalent.tau_s)
+    assert 0.002 < equivalent.tau_s < 0.02  # stack lag 3 ms + half the slew of 24..97 V at 10 kV/s

@@ -56,6 +56,30 @@ def test_identification_job_export_and_validation(api) -> None:
     assert bad.status_code == 422 and "nope" in bad.json()["detail"]
 
 
+LAG_RUN = SAMPLE_RUN.parent / "input-lag-sim"
+
+
+def test_identification_job_identifies_the_input_lag_from_a_switching_run(api) -> None:
+    """An engineer identifies from two runs over the API: the characterisation (levels) and a run whose
+    steps switch the voltage during the motion; the export carries the identified input lag."""
+    pytest.importorskip("identify.jobs")
+    if not ((SAMPLE_RUN / "run.json").is_file() and (LAG_RUN / "run.json").is_file()):
+        pytest.skip(f"{SAMPLE_RUN} or {LAG_RUN} absent (python -m service.tools.record_sample_logs)")
+    body = {"sources": [str(SAMPLE_RUN), str(LAG_RUN)], "model": "viscous", "damper_id": "pzd-sim-lag", "seed": 0}
+    response = api.post("/identifications", role="engineer", json=body)
+    assert response.status_code == 202, response.text
+    job_id = response.json()["id"]
+    view = api.wait(lambda: (v := api.get(f"/identifications/{job_id}").json())["state"] in TERMINAL and v,
+                    120, "identification finished")
+    assert view["state"] == "completed", view["error"]
+    export = view["controller_export"]
+    assert export["input_lag_identified"] is True
+    fit = export["input_lag_fit"]
+    assert len(fit["tests"]) == 7 and fit["ci95_s"][0] <= export["input_lag_s"] <= fit["ci95_s"][1]
+    assert 0.002 < export["input_lag_s"] < 0.02  # the simulated stack and amplifier: milliseconds
+    assert "input lag tau = " in view["report_text"] and "varying-input test" in view["report_text"]
+
+
 def test_identification_bad_source_fails_with_reason(api) -> None:
     pytest.importorskip("identify.jobs")
     response = api.post("/identifications", role="engineer", json={"sources": ["no-such-run"], "model": "viscous"})

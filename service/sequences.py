@@ -201,6 +201,24 @@ class CharacterisationTemplate(BaseModel):
                                for v in voltages])
 
 
+class InputLagTemplate(CharacterisationTemplate):
+    """The characterisation with every step switching between its voltage and ``switch_voltage_v``
+    every ``half_period_s`` while the actuator runs (``voltage_switch``): the data that identify the
+    input lag (identify it together with a plain characterisation, which gives the levels)."""
+
+    name: str = "input lag"
+    switch_voltage_v: float = Field(77.143, ge=VOLTAGE_MIN_V, le=VOLTAGE_MAX_V,
+                                    description="the voltage every step switches to and back, V")
+    half_period_s: float = Field(0.35, ge=HALF_PERIOD_MIN_S, le=HALF_PERIOD_MAX_S, description="s at each voltage")
+
+    def build(self) -> Sequence:
+        data = super().build().model_dump(mode="json")
+        data["note"] += f", switching to {self.switch_voltage_v:g} V every {self.half_period_s:g} s"
+        for step in data["steps"]:
+            step["voltage_switch"] = {"voltage_v": self.switch_voltage_v, "half_period_s": self.half_period_s}
+        return Sequence.model_validate(data)
+
+
 class _SweepTemplate(BaseModel):
     """Fields every sweep template shares, and the step-list -> Sequence assembly."""
 
@@ -248,6 +266,7 @@ class FrequencySweepTemplate(_SweepTemplate):
 
 TEMPLATES: dict[str, type[BaseModel]] = {
     "characterisation": CharacterisationTemplate,
+    "input-lag": InputLagTemplate,
     "velocity-sweep": VelocitySweepTemplate,
     "frequency-sweep": FrequencySweepTemplate,
 }

@@ -249,6 +249,28 @@ def test_stored_sequence_and_template_run(api) -> None:
     assert both.status_code == 422 and "exactly one" in both.json()["detail"][0]["message"]
 
 
+def test_input_lag_template_switches_every_step(api) -> None:
+    built = api.post("/sequences/templates/input-lag", role="viewer",
+                     json={"voltage_steps": 3, "cycles": 2, "warmup_cycles": 1, "switch_voltage_v": 30,
+                           "half_period_s": 0.2})
+    assert built.status_code == 200, built.text
+    steps = built.json()["steps"]
+    assert [s["voltage_v"] for s in steps] == [-20.0, 65.0, 150.0]
+    assert all(s["voltage_switch"] == {"voltage_v": 30.0, "half_period_s": 0.2} for s in steps)
+    for field, value in (("switch_voltage_v", 151), ("half_period_s", 0.01)):
+        bad = api.post("/sequences/templates/input-lag", role="viewer", json={field: value})
+        assert bad.status_code == 422 and bad.json()["detail"][0]["field"] == field, bad.text
+    # a half period not below the step's duration (3 cycles at 1 Hz = 3 s): refused, field and limit named
+    long = api.post("/sequences/templates/input-lag", role="viewer",
+                    json={"voltage_steps": 1, "cycles": 2, "warmup_cycles": 1, "half_period_s": 5})
+    assert long.status_code == 422
+    assert long.json()["detail"][0]["field"] == "sequence.steps[0].voltage_switch.half_period_s", long.text
+    assert long.json()["detail"][0]["limit"] == 3.0
+    run = api.post("/runs", json={"sequence": built.json()})
+    assert run.status_code == 202, run.text
+    assert api.wait_state(run.json()["id"], TERMINAL, 60)["state"] == "completed"
+
+
 def test_service_stop_mid_run_aborts_and_leaves_rig_safe(tmp_path: Path) -> None:
     """Shutdown is an exit path too: the active run ends `aborted`, the sim rig is not left moving."""
     from service.runtime import Service, new_run_id

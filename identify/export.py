@@ -11,6 +11,7 @@ import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -18,6 +19,9 @@ from identify import kernels
 from identify.errors import ModelFileError
 from identify.models import DamperModel
 from identify.preprocess import PreparedTest
+
+if TYPE_CHECKING:
+    from identify.input_lag import InputLagFit
 from identify.summary import equivalent_damping, summarise_test
 
 SCHEMA = "pzdrig.controller-model/1"
@@ -47,7 +51,7 @@ def reference_condition(tests: list[PreparedTest]) -> dict:
 
 def build_export(model: DamperModel, fit_dict: dict, tests: list[PreparedTest], input_name: str,
                  input_unit: str, provenance: list[dict], metrics: dict | None = None,
-                 reference: dict | None = None, input_lag=None,
+                 reference: dict | None = None, input_lag: InputLagFit | None = None,
                  heldout_tests: list[PreparedTest] | None = None) -> dict:
     """The controller-export document (JSON-able dict). ``input_lag``: the ``InputLagFit`` when the lag
     was identified from varying-input tests (they are left out of the c_eq table and the reference)."""

@@ -10,7 +10,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.optimize import differential_evolution, least_squares
@@ -19,6 +19,9 @@ from threadpoolctl import threadpool_limits
 from identify.models import DamperModel, Scales
 from identify.preprocess import PreparedTest
 from identify.problem import Problem, build_windows, dvalue_dunit, from_unit
+
+if TYPE_CHECKING:
+    from identify.input_lag import InputLagFit
 
 CORRELATION_WARN = 0.95
 Z95 = 1.959963984540054
@@ -53,7 +56,7 @@ class FitResult:
     autocorr_factor: float
     per_level: dict[float, dict[str, float]] = field(default_factory=dict)
     tests: list[str] = field(default_factory=list)
-    input_lag: Any = None  # identify.input_lag.InputLagFit when identified from varying-input tests
+    input_lag: InputLagFit | None = None  # when identified from varying-input tests
 
     def to_dict(self) -> dict:
         return {

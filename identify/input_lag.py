@@ -19,7 +19,7 @@ import numpy as np
 from scipy.optimize import brentq, minimize_scalar
 
 from identify.models import DamperModel
-from identify.preprocess import PreparedTest, input_span, input_varies  # noqa: F401 (re-exported)
+from identify.preprocess import PreparedTest
 from identify.uncertainty import ar_sandwich_covariance
 
 TAU_BOUNDS_S = (1e-4, 0.5)

@@ -11,18 +11,24 @@ from tests.service.conftest import TERMINAL
 SAMPLE_RUN = Path(__file__).resolve().parents[2] / "sample_logs" / "characterisation-sim"
 
 
-def test_identification_job_export_and_validation(api) -> None:
-    pytest.importorskip("identify.jobs")
-    if not (SAMPLE_RUN / "run.json").is_file():
-        pytest.skip(f"{SAMPLE_RUN} absent (python -m service.tools.record_sample_logs)")
-    body = {"sources": [str(SAMPLE_RUN)], "model": "viscous", "damper_id": "pzd-sim-jobs", "seed": 0}
-    assert api.post("/identifications", role="operator", json=body).status_code == 403
+def _completed_job(api, body: dict) -> tuple[str, dict]:
+    """POST an identification as the engineer; wait for it; (job id, its view), asserting it completed."""
     response = api.post("/identifications", role="engineer", json=body)
     assert response.status_code == 202, response.text
     job_id = response.json()["id"]
     view = api.wait(lambda: (v := api.get(f"/identifications/{job_id}").json())["state"] in TERMINAL and v,
                     120, "identification finished")
     assert view["state"] == "completed", view["error"]
+    return job_id, view
+
+
+def test_identification_job_export_and_validation(api) -> None:
+    pytest.importorskip("identify.jobs")
+    if not (SAMPLE_RUN / "run.json").is_file():
+        pytest.skip(f"{SAMPLE_RUN} absent (python -m service.tools.record_sample_logs)")
+    body = {"sources": [str(SAMPLE_RUN)], "model": "viscous", "damper_id": "pzd-sim-jobs", "seed": 0}
+    assert api.post("/identifications", role="operator", json=body).status_code == 403
+    job_id, view = _completed_job(api, body)
     assert view["progress"] == 1
     assert view["controller_export"]["schema"].startswith("pzdrig.controller-model/")
     assert view["result"]["model"] and view["report_text"]
@@ -66,12 +72,7 @@ def test_identification_job_identifies_the_input_lag_from_a_switching_run(api) -
     if not ((SAMPLE_RUN / "run.json").is_file() and (LAG_RUN / "run.json").is_file()):
         pytest.skip(f"{SAMPLE_RUN} or {LAG_RUN} absent (python -m service.tools.record_sample_logs)")
     body = {"sources": [str(SAMPLE_RUN), str(LAG_RUN)], "model": "viscous", "damper_id": "pzd-sim-lag", "seed": 0}
-    response = api.post("/identifications", role="engineer", json=body)
-    assert response.status_code == 202, response.text
-    job_id = response.json()["id"]
-    view = api.wait(lambda: (v := api.get(f"/identifications/{job_id}").json())["state"] in TERMINAL and v,
-                    120, "identification finished")
-    assert view["state"] == "completed", view["error"]
+    _job_id, view = _completed_job(api, body)
     export = view["controller_export"]
     assert export["input_lag_identified"] is True
     fit = export["input_lag_fit"]

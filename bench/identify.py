@@ -306,10 +306,8 @@ def input_lag_against_truth(lag_run: Path, level_runs: list[Path]) -> dict:
     """The input lag identified from a run that switches the voltage during the motion (levels from the
     constant-voltage runs), against the lag the simulator's own noise-free chain implies for the same
     model (rig.sim.response: amplifier slew, stack lag, valve; no command transit)."""
-    import copy
-
     from identify.dataset import load_run
-    from identify.input_lag import fit_input_lag
+    from identify.input_lag import lag_implied_by
     from rig.sim.response import run_truth_forces
 
     tests = prepare_dataset(load_sources([*level_runs, lag_run]))
@@ -324,12 +322,7 @@ def input_lag_against_truth(lag_run: Path, level_runs: list[Path]) -> dict:
     records = load_run(lag_run).tests
     truth = run_truth_forces(json.loads((lag_run / "run.json").read_text())["steps"], records)
     by_name = {t.name: t for t in tests}
-    truth_tests = []
-    for record, force in zip(records, truth, strict=True):
-        if by_name[record.name].input_varies:
-            truth_tests.append(copy.copy(by_name[record.name]))
-            truth_tests[-1].force_n = force
-    equivalent = fit_input_lag(result.model, truth_tests)
+    equivalent = lag_implied_by(result.model, [by_name[r.name] for r in records], truth)
     print(f"  input lag identified {1e3 * lag.tau_s:.2f} ms (se {1e3 * lag.stderr_s:.2f}, 95 % "
           f"{1e3 * lag.ci95_s[0]:.2f}..{1e3 * lag.ci95_s[1]:.2f}) from {len(lag.tests)} switching steps; the "
           f"simulator's chain implies {1e3 * equivalent.tau_s:.2f} ms (the rest: the command path)")

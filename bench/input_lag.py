@@ -13,7 +13,6 @@ Usage: python bench/input_lag.py [--runs 3] [--half-period-s 0.35]   (about 1.5 
 from __future__ import annotations
 
 import argparse
-import copy
 import json
 import sys
 import tempfile
@@ -27,7 +26,7 @@ sys.path.insert(0, str(ROOT))
 
 from identify.dataset import load_run, load_sources  # noqa: E402
 from identify.fitting import fit  # noqa: E402
-from identify.input_lag import fit_input_lag  # noqa: E402
+from identify.input_lag import lag_implied_by  # noqa: E402
 from identify.jobs import prepare_dataset  # noqa: E402
 from rig.sim.response import run_truth_forces  # noqa: E402
 from service.tools.record_sample_logs import record  # noqa: E402
@@ -48,12 +47,7 @@ def one_run(out: Path, half_period_s: float) -> dict:
     lag = result.input_lag
     records = load_run(run_dir).tests
     by_name = {t.name: t for t in tests}
-    truth_tests = []
-    for rec, force in zip(records, run_truth_forces(doc["steps"], records), strict=True):
-        if by_name[rec.name].input_varies:
-            truth_tests.append(copy.copy(by_name[rec.name]))
-            truth_tests[-1].force_n = force
-    truth = fit_input_lag(result.model, truth_tests)
+    truth = lag_implied_by(result.model, [by_name[r.name] for r in records], run_truth_forces(doc["steps"], records))
     row = {"commands": int(len(spacing) + 1), "spacing_mean_s": float(np.mean(spacing)),
            "spacing_std_s": float(np.std(spacing)), "spacing_max_dev_s": float(np.max(np.abs(spacing - half_period_s))),
            "tau_s": lag.tau_s if lag else None, "stderr_s": lag.stderr_s if lag else None,

@@ -106,3 +106,12 @@ def _profile_interval(cost, log_tau: float, c_best: float, stderr: float, jtj: f
 
     lo_b, hi_b = np.log(TAU_BOUNDS_S[0]), np.log(TAU_BOUNDS_S[1])
     return (side(lo_b), side(hi_b))
+
+
+def lag_implied_by(model: DamperModel, tests: list[PreparedTest], forces: list[np.ndarray]) -> InputLagFit | None:
+    """The lag that other forces for the same records imply for ``model`` (e.g. a simulator's noise-free
+    truth, one array per test): ``fit_input_lag`` on copies of the varying-input ``tests`` whose force
+    is replaced by the matching entry of ``forces``."""
+    swapped = [replace(t, force_n=np.asarray(f, float)) for t, f in zip(tests, forces, strict=True)
+               if t.input_varies]
+    return fit_input_lag(model, swapped)

@@ -22,7 +22,7 @@ from pathlib import Path
 
 from service.exports import iter_csv
 from service.runtime import Service, new_run_id
-from service.sequences import CharacterisationTemplate, Sequence
+from service.sequences import CharacterisationTemplate, InputLagTemplate, Sequence
 from service.settings import Settings
 from service.storage.run_store import run_dir
 
@@ -31,18 +31,15 @@ TERMINAL = {"completed", "aborted", "failed", "interrupted"}
 
 def characterisation(name: str, voltages: int, cycles: int, warmup_cycles: int, sample_rate_hz: float,
                      voltage_switch_v: float | None = None, half_period_s: float | None = None) -> Sequence:
-    """The characterisation template; with a switch voltage, every step alternates (both or neither)."""
+    """The characterisation template; with a switch voltage the input-lag template, whose every step
+    alternates (both or neither)."""
     if (voltage_switch_v is None) != (half_period_s is None):
         raise ValueError("--voltage-switch-v and --half-period-s go together (give both or neither)")
-    sequence = CharacterisationTemplate(name=name, damper_id="pzd-sim", voltage_steps=voltages, cycles=cycles,
-                                        warmup_cycles=warmup_cycles, sample_rate_hz=sample_rate_hz).build()
+    common = {"name": name, "damper_id": "pzd-sim", "voltage_steps": voltages, "cycles": cycles,
+              "warmup_cycles": warmup_cycles, "sample_rate_hz": sample_rate_hz}
     if voltage_switch_v is None:
-        return sequence
-    data = sequence.model_dump(mode="json")
-    data["note"] += f", switching to {voltage_switch_v:g} V every {half_period_s:g} s"
-    for step in data["steps"]:
-        step["voltage_switch"] = {"voltage_v": voltage_switch_v, "half_period_s": half_period_s}
-    return Sequence.model_validate(data)
+        return CharacterisationTemplate(**common).build()
+    return InputLagTemplate(**common, switch_voltage_v=voltage_switch_v, half_period_s=half_period_s).build()
 
 
 def record(out: Path, name: str, voltages: int, cycles: int, warmup_cycles: int, sample_rate_hz: float,

@@ -80,11 +80,10 @@ def test_sim_rig_input_lag_matches_the_simulator_truth():
     if not ((SIM_RUN / "run.json").is_file() and (LAG_RUN / "run.json").is_file()):
         pytest.skip(f"no simulated-rig runs at {SIM_RUN} and {LAG_RUN}")
     response = pytest.importorskip("rig.sim.response", reason="rig.sim (simulator truth) not available")
-    import copy
     import json
 
     from identify.dataset import load_run
-    from identify.input_lag import fit_input_lag
+    from identify.input_lag import lag_implied_by
 
     result = run_identification([SIM_RUN, LAG_RUN], "spencer", None, seed=0, make_plots=False)
     lag = result.fit.input_lag
@@ -94,15 +93,11 @@ def test_sim_rig_input_lag_matches_the_simulator_truth():
     records = load_run(LAG_RUN).tests
     truth = response.run_truth_forces(json.loads((LAG_RUN / "run.json").read_text())["steps"], records)
     prepared = {t.name: t for t in result.tests}
-    truth_tests = []
-    for record, force in zip(records, truth, strict=True):
-        test = prepared[record.name]
+    run_tests = [prepared[record.name] for record in records]
+    for test, force in zip(run_tests, truth, strict=True):
         steady = test.steady_slice
         # the truth reproduces the recorded force to the sensor noise (a check of the truth itself)
         assert np.sqrt(np.mean((test.force_n[steady] - force[steady]) ** 2)) < 0.03 * np.max(np.abs(test.force_n))
-        if test.input_varies:
-            truth_tests.append(copy.copy(test))
-            truth_tests[-1].force_n = force
-    equivalent = fit_input_lag(result.fit.model, truth_tests)
+    equivalent = lag_implied_by(result.fit.model, run_tests, truth)
     assert lag.ci95_s[0] <= equivalent.tau_s <= lag.ci95_s[1], (lag, equivalent.tau_s)
     assert 0.002 < equivalent.tau_s < 0.02  # stack lag 3 ms + half the slew of 24..97 V at 10 kV/s

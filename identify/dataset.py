@@ -9,7 +9,6 @@ damper_temperature_c (per sample or None). Readers check the raw data (see ``qua
 from __future__ import annotations
 
 import hashlib
-import json
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -17,13 +16,12 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from identify import tables
 from identify.errors import DataError
+from identify.manifest_spec import parse_manifest
 from identify.quality import check_raw_record
-from identify.units import UnitError, to_si_factor
-
-REQUIRED_COLUMNS = ("time", "displacement", "force")
-OPTIONAL_COLUMNS = ("velocity", "input", "temperature")
-FORMAT_KINDS = ("text", "csv", "parquet")
+from identify.run_meta import read_run_meta
+from identify.tables import numeric_column, read_document, read_parquet, read_table
 
 
 @dataclass
@@ -71,35 +69,15 @@ def sha256_of(path: Path) -> str:
     return digest.hexdigest()
 
 
-def _read_table(path: Path, kind: str, columns: list[str]) -> pd.DataFrame:
-    if not path.is_file():
-        raise DataError(str(path), None, "file not found")
-    if kind == "parquet":
-        frame = pd.read_parquet(path)
-    elif kind == "csv":
-        frame = pd.read_csv(path, comment="#")
-        if not set(columns) & set(frame.columns):  # no header line
-            frame = pd.read_csv(path, comment="#", header=None)
-    else:
-        frame = pd.read_csv(path, sep=r"\s+", header=None, comment="#", engine="python")
-    if list(frame.columns) == list(range(frame.shape[1])):  # positional columns
-        if frame.shape[1] < len(columns):
-            missing = columns[frame.shape[1]]
-            raise DataError(str(path), missing, f"missing column: the file has {frame.shape[1]} columns, "
-                                                f"the manifest names {len(columns)}")
-        frame = frame.iloc[:, : len(columns)]
-        frame.columns = columns
-    for name in columns:
-        if name not in frame.columns:
-            raise DataError(str(path), name, f"missing column (file has {list(frame.columns)})")
-    for name in columns:
-        if not pd.api.types.is_numeric_dtype(frame[name]):
-            converted = pd.to_numeric(frame[name], errors="coerce")
-            bad = int(converted.isna().sum() - frame[name].isna().sum())
-            if bad:
-                raise DataError(str(path), name, f"{bad} non-numeric values")
-            frame[name] = converted
-    return frame
+def _to_si(values: np.ndarray, factor: float, unit: str, column: str, source: str) -> np.ndarray:
+    """``values`` in ``unit`` times ``factor``; DataError when a value overflows float64 in SI."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        scaled = values * factor
+    if not np.all(np.isfinite(scaled)):
+        row = int(np.argmax(~np.isfinite(scaled)))
+        raise DataError(source, column, f"value {values[row]!r} at row {row} overflows when converted from "
+                                        f"'{unit}' to SI (limit {np.finfo(float).max / factor:.3g} {unit})")
+    return scaled
 
 
 def load_manifest(manifest_path: str | Path) -> Dataset:
@@ -108,88 +86,46 @@ def load_manifest(manifest_path: str | Path) -> Dataset:
     Required: ``[input]`` name/unit, ``[format]`` kind/columns/units, ``[[tests]]`` file/input
     (optional amplitude_mm, frequency_hz). Columns may be named with their role (time, displacement,
     velocity, force, input, temperature); a ``[format.roles]`` table maps other names to roles.
+    Test files must lie inside the manifest's folder; size limits: ``identify.tables``.
     """
     path = Path(manifest_path)
     src = str(path)
     if not path.is_file():
         raise DataError(src, None, "manifest not found")
     try:
-        doc = tomllib.loads(path.read_text())
+        doc = tomllib.loads(read_document(path))
     except tomllib.TOMLDecodeError as exc:
         raise DataError(src, None, f"not valid TOML: {exc}") from None
-    input_spec = doc.get("input")
-    if not isinstance(input_spec, dict) or "unit" not in input_spec:
-        raise DataError(src, None, "manifest needs an [input] table with 'name' and 'unit'")
-    input_name = str(input_spec.get("name", "input"))
-    input_unit = str(input_spec["unit"])
-    try:
-        input_factor = to_si_factor(input_unit)
-    except UnitError as exc:
-        raise DataError(src, "input", str(exc)) from None
-    fmt = doc.get("format")
-    if not isinstance(fmt, dict):
-        raise DataError(src, None, "manifest needs a [format] table with 'kind', 'columns' and 'units'")
-    kind = str(fmt.get("kind", "text"))
-    if kind not in FORMAT_KINDS:
-        raise DataError(src, None, f"[format] kind '{kind}' is not one of {FORMAT_KINDS}")
-    columns = [str(c) for c in fmt.get("columns", [])]
-    units = {str(k): str(v) for k, v in dict(fmt.get("units", {})).items()}
-    roles = {c: c for c in columns}
-    roles.update({str(k): str(v) for k, v in dict(fmt.get("roles", {})).items()})
-    role_to_column = {role: col for col, role in roles.items() if col in columns}
-    for role in REQUIRED_COLUMNS:
-        if role not in role_to_column:
-            raise DataError(src, role, f"missing column: [format] columns {columns} name no '{role}'")
-    factors: dict[str, float] = {}
-    for role, col in role_to_column.items():
-        if role not in REQUIRED_COLUMNS + OPTIONAL_COLUMNS:
-            continue
-        if role == "input":
-            unit = units.get(col, input_unit)
-        elif col not in units:
-            raise DataError(src, col, "no unit given in [format] units")
-        else:
-            unit = units[col]
-        try:
-            factors[role] = to_si_factor(unit)
-        except UnitError as exc:
-            raise DataError(src, col, str(exc)) from None
-    tests_spec = doc.get("tests", [])
-    if not tests_spec:
-        raise DataError(src, None, "empty manifest: no [[tests]] entries")
+    spec = parse_manifest(doc, path)
     tests: list[TestRecord] = []
     provenance: list[dict] = []
-    for index, spec in enumerate(tests_spec):
-        if "file" not in spec or "input" not in spec:
-            raise DataError(src, None, f"[[tests]] entry {index} needs 'file' and 'input'")
-        file_path = (path.parent / str(spec["file"])).resolve()
-        frame = _read_table(file_path, kind, columns)
-        arrays = {role: frame[col].to_numpy(dtype=float) * factors[role]
-                  for role, col in role_to_column.items() if role in factors}
-        level = float(spec["input"]) * input_factor
+    wanted = list(spec.role_to_column.values())
+    for test in spec.tests:
+        table = read_table(test.path, spec.kind, spec.columns, wanted)
+        arrays = {role: _to_si(table[col], spec.factors[role], spec.units[role], col, str(test.path))
+                  for role, col in spec.role_to_column.items()}
         n = len(arrays["time"])
-        input_u = arrays.get("input", np.full(n, level))
-        digest = sha256_of(file_path)
+        digest = sha256_of(test.path)
         record = TestRecord(
-            name=Path(spec["file"]).stem,
+            name=Path(test.file).stem,
             time_s=arrays["time"],
             displacement_m=arrays["displacement"],
             velocity_m_s=arrays.get("velocity"),
             force_n=arrays["force"],
-            input_u=input_u,
-            input_name=input_name,
-            input_unit=input_unit,
-            amplitude_m=float(spec["amplitude_mm"]) * 1e-3 if "amplitude_mm" in spec else None,
-            frequency_hz=float(spec["frequency_hz"]) if "frequency_hz" in spec else None,
+            input_u=arrays.get("input", np.full(n, test.level)),
+            input_name=spec.input_name,
+            input_unit=spec.input_unit,
+            amplitude_m=test.amplitude_m,
+            frequency_hz=test.frequency_hz,
             damper_temperature_c=arrays.get("temperature"),
-            source=str(file_path),
-            provenance={"file": str(spec["file"]), "sha256": digest},
-            nominal_input=level,
+            source=str(test.path),
+            provenance={"file": test.file, "sha256": digest},
+            nominal_input=test.level,
         )
         check_raw_record(record)
         tests.append(record)
-        provenance.append({"manifest": str(path), "file": str(spec["file"]), "sha256": digest})
-    return Dataset(tests=tests, input_name=input_name, input_unit=input_unit, provenance=provenance)
+        provenance.append({"manifest": str(path), "file": test.file, "sha256": digest})
+    return Dataset(tests=tests, input_name=spec.input_name, input_unit=spec.input_unit, provenance=provenance)
 
 
 RUN_COLUMNS = ("time_s", "displacement_m", "velocity_m_s", "force_n", "voltage_v", "damper_temperature_c", "step")
@@ -202,7 +138,7 @@ def commanded_input(time_s: np.ndarray, commands: list, source: str, step_index:
     try:
         times = np.array([float(c["time_s"]) for c in commands])
         volts = np.array([float(c["voltage_v"]) for c in commands])
-    except (KeyError, TypeError, ValueError) as exc:
+    except (KeyError, TypeError, ValueError, OverflowError) as exc:
         raise DataError(source, where, f"each entry needs numeric 'time_s' and 'voltage_v' ({exc})") from None
     if not (np.all(np.isfinite(times)) and np.all(np.isfinite(volts))):
         raise DataError(source, where, "non-finite time_s or voltage_v")
@@ -213,31 +149,41 @@ def commanded_input(time_s: np.ndarray, commands: list, source: str, step_index:
     return volts[np.clip(index, 0, len(volts) - 1)]
 
 
-def load_run(run_dir: str | Path) -> Dataset:
-    """Read a pzdrig run directory (run.json + samples/segment-*.parquet), one TestRecord per step."""
-    run_path = Path(run_dir)
-    src = str(run_path / "run.json")
-    if not (run_path / "run.json").is_file():
-        raise DataError(src, None, "run.json not found (not a pzdrig run directory)")
-    doc = json.loads((run_path / "run.json").read_text())
-    start = doc.get("start", {})
-    run_id = str(start.get("run_id") or start.get("uid") or run_path.name)
-    steps = {int(s["index"]): s for s in doc.get("steps", [])}
+def _read_segments(run_path: Path) -> pd.DataFrame:
+    """All samples/segment-*.parquet of a run, the known columns as finite float64 (``step`` whole),
+    at most ``tables.MAX_ROWS`` rows in all; DataError naming the segment and the column."""
     segments = sorted((run_path / "samples").glob("segment-*.parquet"))
     if not segments:
         raise DataError(str(run_path / "samples"), None, "no samples/segment-*.parquet files")
     frames = []
+    rows = 0
     for seg in segments:
-        frame = pd.read_parquet(seg)
+        raw = read_parquet(seg, row_limit=tables.MAX_ROWS - rows)
+        rows += len(raw)
         for col in ("time_s", "displacement_m", "force_n", "step"):
-            if col not in frame.columns:
-                raise DataError(str(seg), col, f"missing column (file has {list(frame.columns)})")
+            if col not in raw.columns:
+                raise DataError(str(seg), col, f"missing column (file has {list(raw.columns)[:20]})")
+        frame = pd.DataFrame({col: numeric_column(raw, col, str(seg)) for col in RUN_COLUMNS if col in raw.columns})
+        step = frame["step"].to_numpy()
+        if np.any(step != np.round(step)) or np.any(np.abs(step) > 2**31):
+            row = int(np.argmax((step != np.round(step)) | (np.abs(step) > 2**31)))
+            raise DataError(str(seg), "step", f"step numbers must be whole numbers within +-2^31 "
+                                              f"(row {row} holds {step[row]!r})")
         frames.append(frame)
-    samples = pd.concat(frames, ignore_index=True)
+    return pd.concat(frames, ignore_index=True)
+
+
+def load_run(run_dir: str | Path) -> Dataset:
+    """Read a pzdrig run directory (run.json + samples/segment-*.parquet), one TestRecord per step."""
+    run_path = Path(run_dir)
+    src = str(run_path / "run.json")
+    meta_doc = read_run_meta(run_path)
+    run_id = meta_doc.run_id
+    samples = _read_segments(run_path)
     tests: list[TestRecord] = []
     for step_index, group in samples.groupby("step", sort=True):
         step_index = int(step_index)
-        meta = steps.get(step_index, {})
+        meta = meta_doc.steps.get(step_index, {})
         n = len(group)
         voltage = (group["voltage_v"].to_numpy(float) if "voltage_v" in group
                    else np.full(n, float(meta.get("voltage_v", np.nan))))

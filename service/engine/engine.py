@@ -28,9 +28,12 @@ from service.engine.capture import Capture, CounterGap
 from service.engine.documents import SAMPLE_DATA_KEYS, DocumentRouter
 from service.engine.live import LiveHub
 from service.engine.states import TERMINAL_STATES, InvalidTransition, RunState, RunStateMachine
+from service.engine.store_failure import StoreFailureHandler
 from service.engine.voltage_switch import VoltageSchedule
 from service.sequences import Sequence
+from service.storage.can_log_file import open_can_log
 from service.storage.db import Database
+from service.storage.durable import StoreWriteError
 from service.storage.run_store import (
     RunJsonWriter,
     current_segment_names,
@@ -101,6 +104,7 @@ class ActiveRun:
     capture: Capture | None = None
     router: DocumentRouter | None = None
     directory: Path | None = None
+    can_log: Any = None
     counter_gaps: int = 0
     missing_samples: int = 0
 
@@ -127,7 +131,7 @@ class RunEngine:
         self._stopping = False
         self.estop_latched = False
         self.estop_reason = ""
-        self.frame_tap = FrameTap()
+        self.frame_tap = FrameTap(commit_period_s=flush_period_s)
         self._capture: Capture | None = None
         self.last_sample_host_s: float | None = None
         self._worker = threading.Thread(target=self._work, name="run-engine", daemon=True)
@@ -351,15 +355,17 @@ class RunEngine:
         directory = run_dir(self.runs_dir, run.run_id)
         directory.mkdir(parents=True, exist_ok=True)
         run.directory = directory
-        writer = SegmentWriter(directory / "samples", self.flush_period_s)
-        router = DocumentRouter([RunJsonWriter(directory), self.hub.document_subscriber(run.run_id)])
+        store_failed = StoreFailureHandler(run, self.rig, self.hub)  # a failed write fails the run, rig safe
+        writer = SegmentWriter(directory / "samples", self.flush_period_s, on_error=store_failed)
+        router = DocumentRouter([RunJsonWriter(directory, on_error=store_failed),
+                                 self.hub.document_subscriber(run.run_id)])
         run.router = router
         capture = Capture(writer, sequence.sample_rate_hz,
                           live=lambda data: self.hub.publish("sample", {"run_id": run.run_id, **data}),
                           live_rate_hz=self.live_rate_hz)
         run.capture = capture
-        can_logger = can.Logger(str(directory / f"can.{self.can_log_format}"))
-        self.frame_tap.attach(can_logger)
+        can_logger = run.can_log = open_can_log(directory / f"can.{self.can_log_format}")
+        self.frame_tap.attach(can_logger, on_error=store_failed)
         final_state, reason = RunState.COMPLETED, "all steps recorded"
         self._set_state(run, RunState.ARMING)
         router.emit("start", self._start_document(run))
@@ -388,6 +394,8 @@ class RunEngine:
             final_state, reason = RunState.ABORTED, str(exc)
         except RunFailed as exc:
             final_state, reason = RunState.FAILED, str(exc)
+        except StoreWriteError as exc:  # raised by a direct flush; already reported to store_failed
+            final_state, reason = RunState.FAILED, run.failure or str(exc)
         except Exception as exc:  # a device error is a failed run, never a silent one
             log.exception("run %s failed", run.run_id)
             final_state, reason = RunState.FAILED, f"{type(exc).__name__}: {exc}"
@@ -410,7 +418,8 @@ class RunEngine:
                 if final_state is RunState.COMPLETED:
                     final_state, reason = RunState.FAILED, f"closing {what} failed: {type(exc).__name__}: {exc}"
         try:
-            self.db.update_run(run.run_id, samples=writer.rows_written)
+            self.db.update_run(run.run_id, samples=writer.rows_written,
+                               can_log_frames_flushed=getattr(can_logger, "frames_committed", 0))
             run.router.emit("stop", {"exit_status": final_state.value, "reason": reason,
                                      "num_samples": writer.rows_written, "counter_gaps": run.counter_gaps,
                                      "missing_samples": run.missing_samples})
@@ -648,7 +657,10 @@ class RunEngine:
             fraction = (window.discarded + window.recorded) / total if total else 1.0
             done_s += fraction * sequence.steps[index].duration_s
             run.progress = min(1.0, done_s / sequence.duration_s)
-        self.db.update_run(run.run_id, progress=run.progress)
+        on_disk = {"samples": run.capture.writer.rows_written} if run.capture else {}
+        if run.can_log is not None:
+            on_disk["can_log_frames_flushed"] = run.can_log.frames_committed
+        self.db.update_run(run.run_id, progress=run.progress, **on_disk)  # what a crash would leave
         self.hub.publish("progress", {"run_id": run.run_id, "step": index, "steps_total": len(sequence.steps),
                                       "progress": run.progress,
                                       "samples_recorded": run.capture.samples_recorded if run.capture else 0})

@@ -1,7 +1,11 @@
 """SQLite metadata store (WAL mode): dampers, sequences, runs, steps, users, tokens, audit, jobs.
 
-Writes go through one connection behind a lock and commit at once, so a crash never loses an
-acknowledged change; reads use one connection per thread (WAL: readers do not block on the writer).
+Writes go through one connection behind a lock and commit at once; reads use one connection per
+thread (WAL: readers do not block on the writer). Durability: ``journal_mode=WAL`` with
+``synchronous=FULL``: every commit fsyncs the WAL before it returns, so an acknowledged change (a run's
+state, a user, an audit row) survives a kill -9 *and* a power cut (NORMAL would survive a kill -9 but
+could roll the last commits back after a power cut). The cost is one fsync per commit; the busiest
+writer is a run's progress update (every 0.25 s).
 """
 
 from __future__ import annotations
@@ -50,6 +54,9 @@ CREATE TABLE IF NOT EXISTS identifications (
 # columns added after a table was first created: (table, column, SQL type); added on open if missing
 MIGRATIONS = (("identifications", "accepted_by", "TEXT"), ("identifications", "accepted_at", "REAL"))
 
+# a run's CAN log frames on disk (fsync'd) at the last progress update; ``samples`` = samples on disk
+MIGRATIONS += (("runs", "can_log_frames_flushed", "INTEGER NOT NULL DEFAULT 0"),)
+
 ACTIVE_RUN_STATES = ("arming", "running", "paused")
 
 
@@ -69,7 +76,7 @@ class Database:
         self._conn = sqlite3.connect(str(path), check_same_thread=False, isolation_level=None)
         self._conn.row_factory = sqlite3.Row
         self._conn.execute("PRAGMA journal_mode=WAL")
-        self._conn.execute("PRAGMA synchronous=NORMAL")
+        self._conn.execute("PRAGMA synchronous=FULL")
         self._conn.execute("PRAGMA foreign_keys=ON")
         self._conn.executescript(SCHEMA)
         self._migrate()

@@ -2,22 +2,28 @@
 
 ``RunJsonWriter`` is a document subscriber: it folds the bluesky-style documents of one run
 (``start``, ``descriptor``, ``step``, ``fault``, ``stop``) into ``run.json``, rewritten atomically
-after each document so the file on disk is always valid JSON.
+and durably (temporary file, fsync, rename, directory fsync) after each document, so the file on
+disk is always valid JSON, after a kill -9 or a power cut too. A failed write is a
+``StoreWriteError`` naming run.json and the errno text, handed to the writer's ``on_error``.
 """
 
 from __future__ import annotations
 
 import json
-import os
+import logging
 import shutil
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from service.storage.durable import StoreWriteError, write_bytes_durably
 from service.storage.segments import read_samples, segment_paths
 
 RUN_JSON = "run.json"
 SAMPLES_DIR = "samples"
 DISCARDED_DIR = "discarded"
+
+log = logging.getLogger(__name__)
 
 
 def run_dir(runs_dir: Path, run_id: str) -> Path:
@@ -25,9 +31,8 @@ def run_dir(runs_dir: Path, run_id: str) -> Path:
 
 
 def write_json_atomic(path: Path, payload: dict[str, Any]) -> None:
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(payload, indent=1, default=str))
-    os.replace(tmp, path)
+    """Replace ``path`` by ``payload`` as JSON, durably; ``StoreWriteError`` if the write fails."""
+    write_bytes_durably(path, json.dumps(payload, indent=1, default=str).encode(), "run.json")
 
 
 def read_run_json(directory: Path) -> dict[str, Any]:
@@ -59,8 +64,9 @@ def current_segment_names(directory: Path) -> set[str]:
 class RunJsonWriter:
     """Subscriber ``(name, doc)`` that keeps ``run.json`` up to date."""
 
-    def __init__(self, directory: Path) -> None:
+    def __init__(self, directory: Path, on_error: Callable[[BaseException], None] | None = None) -> None:
         self.directory = directory
+        self.on_error = on_error  # called with the StoreWriteError of a failed write (else it is raised)
         directory.mkdir(parents=True, exist_ok=True)
         self.payload: dict[str, Any] = {"start": None, "descriptors": [], "steps": [], "faults": [],
                                         "stop": None}
@@ -80,7 +86,12 @@ class RunJsonWriter:
             self.payload["stop"] = doc
         else:
             return
-        write_json_atomic(self.directory / RUN_JSON, self.payload)
+        try:
+            write_json_atomic(self.directory / RUN_JSON, self.payload)
+        except StoreWriteError as exc:
+            if self.on_error is None:
+                raise
+            self.on_error(exc)  # the payload keeps the document: the next write that succeeds has it
 
 
 def mark_interrupted(directory: Path, reason: str, time_s: float) -> None:
@@ -93,4 +104,7 @@ def mark_interrupted(directory: Path, reason: str, time_s: float) -> None:
         start_uid = (payload.get("start") or {}).get("uid")
         payload["stop"] = {"uid": f"{start_uid}-stop", "run_start": start_uid, "time": time_s,
                            "exit_status": "interrupted", "reason": reason}
-        write_json_atomic(directory / RUN_JSON, payload)
+        try:
+            write_json_atomic(directory / RUN_JSON, payload)
+        except StoreWriteError as exc:  # the DB row reads interrupted all the same
+            log.error("marking %s interrupted: %s", directory, exc)

@@ -1,19 +1,27 @@
 """Append-only Parquet sample segments: ``samples/segment-NNNNN.parquet``.
 
 Rows are buffered in memory and written as a new segment file at least every ``flush_period_s``
-(<= 1 s), so a crash loses at most that much. Each file is written under a temporary name and
-renamed into place, so a segment on disk is always complete and readable.
+(<= 1 s), so a crash loses at most that much. Each file is written under a temporary name, fsync'd,
+renamed into place and its directory fsync'd (``durable.replace_durably``): a segment on disk is
+always complete and readable, after a kill -9 or a power cut too. A failed write (disk full, EIO ...)
+removes the partial file, is raised as ``StoreWriteError`` and handed to ``on_error``; the flush
+thread then stops (a dead flush thread is never silent: any exception there goes to ``on_error``).
 """
 
 from __future__ import annotations
 
-import os
+import logging
 import threading
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
+
+from service.storage.durable import StoreWriteError, remove_quietly, replace_durably
+
+log = logging.getLogger(__name__)
 
 SAMPLE_COLUMNS = ("time_s", "sample_counter", "displacement_m", "velocity_m_s", "force_n", "voltage_v",
                   "damper_temperature_c", "step")
@@ -35,10 +43,14 @@ SEGMENT_GLOB = "segment-*.parquet"
 class SegmentWriter:
     """Thread-safe buffered writer; ``append`` is cheap enough for the CAN reader thread at 5 kHz."""
 
-    def __init__(self, samples_dir: Path, flush_period_s: float = 0.5) -> None:
+    def __init__(self, samples_dir: Path, flush_period_s: float = 0.5,
+                 on_error: Callable[[BaseException], None] | None = None) -> None:
         if not 0.0 < flush_period_s <= 1.0:
             raise ValueError(f"flush_period_s={flush_period_s} must be in (0, 1] s")
         self.samples_dir = samples_dir
+        self.on_error = on_error
+        self.error: BaseException | None = None  # the first failed write, if any
+        self.rows_lost = 0                       # rows of failed flushes (never on disk)
         self.samples_dir.mkdir(parents=True, exist_ok=True)
         self.flush_period_s = flush_period_s
         self._lock = threading.Lock()
@@ -68,10 +80,15 @@ class SegmentWriter:
         table = pa.Table.from_arrays(arrays, schema=SAMPLE_SCHEMA)
         path = self.samples_dir / f"segment-{index:05d}.parquet"
         tmp = path.with_suffix(".parquet.tmp")
-        pq.write_table(table, tmp)
-        with open(tmp, "rb") as handle:
-            os.fsync(handle.fileno())
-        os.replace(tmp, path)
+        try:
+            pq.write_table(table, tmp)
+            replace_durably(tmp, path)
+        except OSError as exc:
+            remove_quietly(tmp)
+            self.rows_lost += len(rows)
+            error = StoreWriteError("segment", path, exc)
+            self._report(error)
+            raise error from exc
         self.rows_written += len(rows)
         return path
 
@@ -80,9 +97,21 @@ class SegmentWriter:
         self._thread.join(timeout=5.0)
         self.flush()
 
+    def _report(self, error: BaseException) -> None:
+        if self.error is None:
+            self.error = error
+        if self.on_error is not None:
+            self.on_error(error)
+
     def _flush_loop(self) -> None:
-        while not self._stop.wait(self.flush_period_s):
-            self.flush()
+        try:
+            while not self._stop.wait(self.flush_period_s):
+                self.flush()
+        except StoreWriteError as exc:
+            log.error("segment writer of %s stopped: %s", self.samples_dir, exc)
+        except Exception as exc:  # noqa: BLE001 - a dead flush thread is a failure with its reason
+            log.exception("segment writer of %s died", self.samples_dir)
+            self._report(RuntimeError(f"segment writer thread died: {type(exc).__name__}: {exc}"))
 
 
 def segment_paths(samples_dir: Path) -> list[Path]:

@@ -19,7 +19,8 @@ from __future__ import annotations
 from enum import IntEnum
 
 import numpy as np
-from numba import njit
+
+from pzdrig.numba_cache import cached_njit
 
 
 class Law(IntEnum):
@@ -45,7 +46,7 @@ LAW_NAMES = {
 }
 
 
-@njit(cache=True)
+@cached_njit
 def force_box(v, c_min, c_max, lo, hi):
     """Fill lo/hi (N) with the achievable leg-force interval for relative velocities v (m/s)."""
     for i in range(v.size):
@@ -55,12 +56,12 @@ def force_box(v, c_min, c_max, lo, hi):
         hi[i] = max(p, q)
 
 
-@njit(cache=True)
+@cached_njit
 def _clip(x, lo, hi):
     return min(max(x, lo), hi)
 
 
-@njit(cache=True)
+@cached_njit
 def comfort_forces(a_o, d, lo, hi, out):
     """T_K in Arg min over the box [lo, hi] of |a_o + d^T T|, minimum-norm tie-break; writes ``out`` (N)."""
     n = d.size
@@ -123,14 +124,14 @@ def comfort_forces(a_o, d, lo, hi, out):
         out[i] = _clip(-lam * d[i], lo[i], hi[i])
 
 
-@njit(cache=True)
+@cached_njit
 def wheel_forces(s, lo, hi, out):
     """T_N = argmin over the box of ||T + S||: T_i = clip(-S_i, lo_i, hi_i) (N)."""
     for i in range(s.size):
         out[i] = _clip(-s[i], lo[i], hi[i])
 
 
-@njit(cache=True)
+@cached_njit
 def requested_damping(law, lp, c_min, c_max, v, s, d, body_v, road_v, work, c_out):
     """Damping c_i (N s/m) that law ``law`` asks of each leg.
 

@@ -6,19 +6,15 @@ called as a global (not passed as a first-class function) so the compiled loop c
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
-from numba import njit
 
-import identify.kernels
-from control import laws
 from control.laws import requested_damping
-from control.simulate import N_COLUMNS, _record, _rk4, _sense, flush_if_sources_changed, plate_geometry
+from control.plate import N_COLUMNS, plate_geometry, record_step, rk4_step, sense_legs
 from identify.kernels import step as identify_step
+from pzdrig.numba_cache import cached_njit
 
 
-@njit(cache=True)
+@cached_njit
 def run_loop_model(
     dt,
     zeta_h,
@@ -56,7 +52,7 @@ def run_loop_model(
     a_lag = 1.0 - np.exp(-dt / lag_s) if lag_s > 0.0 else 1.0
     for n in range(n_steps):
         j = 2 * n
-        _sense(x, xs, kk, zeta_h[j], zeta_dot_h[j], r, v, s, body_v, road_v)
+        sense_legs(x, xs, kk, zeta_h[j], zeta_dot_h[j], r, v, s, body_v, road_v)
         requested_damping(law, lp, c_min, c_max, v, s, d, body_v, road_v, work, c_cmd)
         for i in range(2):
             u_cmd = np.interp(c_cmd[i], c_grid, u_grid)
@@ -65,18 +61,7 @@ def run_loop_model(
             else:
                 u_eff[i] += a_lag * (u_cmd - u_eff[i])
             tf[i] = f_rest[i] - identify_step(kstate[i], kparams, -r[i], -v[i], u_eff[i], dt)
-        _record(out[n], n * dt, x, d, s, tf, v, r, c_cmd, u_eff)
-        _rk4(x, zeta_h[j], zeta_h[j + 1], zeta_h[j + 2], tf, p, dt, scratch)
+        record_step(out[n], n * dt, x, d, s, tf, v, r, c_cmd, u_eff)
+        rk4_step(x, zeta_h[j], zeta_h[j + 1], zeta_h[j + 2], tf, p, dt, scratch)
     return out
 
-
-flush_if_sources_changed(
-    run_loop_model,
-    "control-loop-model.sha256",
-    [
-        Path(identify.kernels.__file__),
-        Path(laws.__file__),
-        Path(__file__),
-        Path(__file__).with_name("simulate.py"),
-    ],
-)

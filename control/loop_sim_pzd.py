@@ -12,17 +12,12 @@ equilibrium, as for the model dampers. Oil temperature evolves (thermal model on
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
-from numba import njit
 
-import rig.sim.amplifier_model
-import rig.sim.damper
-import rig.sim.piezo
-from control import laws
 from control.laws import requested_damping
-from control.simulate import N_COLUMNS, _record, _rk4, _sense, flush_if_sources_changed, plate_geometry
+from control.plate import N_COLUMNS, plate_geometry, record_step, rk4_step, sense_legs
+from pzdrig.numba_cache import cached_njit
 from rig.sim.amplifier_model import AMS_V, N_AMP_STATE, AmplifierParams, amplifier_step
 from rig.sim.damper import DamperParams, damper_step, initial_damper_state
 from rig.sim.piezo import PZ_CAP, PiezoParams, initial_piezo_state, piezo_step
@@ -61,7 +56,7 @@ def sim_pzd_arrays(u0_v: float, temperature_c: float = 40.0, substeps: int = 50)
     )
 
 
-@njit(cache=True)
+@cached_njit
 def run_loop_sim_pzd(
     dt, zeta_h, zeta_dot_h, p, law, lp, c_min, c_max, c_grid, u_grid, dp, ds0, pz, pzs0, am, ams0, slew, n_sub
 ):
@@ -101,7 +96,7 @@ def run_loop_sim_pzd(
         tf[i] = 0.0
     for n in range(n_steps):
         j = 2 * n
-        _sense(x, xs, kk, zeta_h[j], zeta_dot_h[j], r, v, s, body_v, road_v)
+        sense_legs(x, xs, kk, zeta_h[j], zeta_dot_h[j], r, v, s, body_v, road_v)
         if n > 0:  # physics over the last step with the command sent at its start
             for i in range(2):
                 x1, v1 = -r[i], -v[i]
@@ -125,20 +120,7 @@ def run_loop_sim_pzd(
         requested_damping(law, lp, c_min, c_max, v, s, d, body_v, road_v, work, c_cmd)
         for i in range(2):
             u_cmd[i] = np.interp(c_cmd[i], c_grid, u_grid)
-        _record(out[n], n * dt, x, d, s, tf, v, r, c_cmd, volt)
-        _rk4(x, zeta_h[j], zeta_h[j + 1], zeta_h[j + 2], tf, p, dt, scratch)
+        record_step(out[n], n * dt, x, d, s, tf, v, r, c_cmd, volt)
+        rk4_step(x, zeta_h[j], zeta_h[j + 1], zeta_h[j + 2], tf, p, dt, scratch)
     return out
 
-
-flush_if_sources_changed(
-    run_loop_sim_pzd,
-    "control-loop-sim-pzd.sha256",
-    [
-        Path(rig.sim.damper.__file__),
-        Path(rig.sim.piezo.__file__),
-        Path(rig.sim.amplifier_model.__file__),
-        Path(laws.__file__),
-        Path(__file__),
-        Path(__file__).with_name("simulate.py"),
-    ],
-)

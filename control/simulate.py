@@ -8,18 +8,16 @@ input taken on the half-step grid.
 
 from __future__ import annotations
 
-import hashlib
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
-from numba import njit
 
-from control import laws
 from control.damper import DamperInLoop, ideal_damper
 from control.excitation import RoadInput
 from control.halfcar import HalfCarParams
 from control.laws import LAW_NAMES, Law, requested_damping
+from control.plate import N_COLUMNS, plate_geometry, record_step, rk4_step, sense_legs
+from pzdrig.numba_cache import cached_njit
 
 
 @dataclass(frozen=True)
@@ -79,73 +77,7 @@ class SimResult:
         return 1.0 / (self.time_s[1] - self.time_s[0])
 
 
-N_COLUMNS = 16
-
-
-@njit(cache=True)
-def _deriv(x, zeta, tf, p, out):
-    m, inertia, k1, k2, x1, x2 = p[0], p[1], p[2], p[3], p[4], p[5]
-    f1 = k1 * (zeta[0] - x[0] - x1 * x[1]) + tf[0]
-    f2 = k2 * (zeta[1] - x[0] - x2 * x[1]) + tf[1]
-    out[0] = x[2]
-    out[1] = x[3]
-    out[2] = (f1 + f2) / m
-    out[3] = (x1 * f1 + x2 * f2) / inertia
-
-
-@njit(cache=True)
-def plate_geometry(p):
-    """Leg positions x_i (m), the D vector D_i = 1/m + x_k x_i / I_y and the spring rates k_i (N/m) from p."""
-    xs = np.array([p[4], p[5]])
-    return xs, 1.0 / p[0] + p[6] * xs / p[1], np.array([p[2], p[3]])
-
-
-@njit(cache=True)
-def _sense(x, xs, kk, zeta, zeta_dot, r, v, s, body_v, road_v):
-    for i in range(2):
-        y = x[0] + xs[i] * x[1]
-        yd = x[2] + xs[i] * x[3]
-        r[i] = zeta[i] - y
-        v[i] = zeta_dot[i] - yd
-        s[i] = kk[i] * r[i]
-        body_v[i] = yd
-        road_v[i] = zeta_dot[i]
-
-
-@njit(cache=True)
-def _record(o, t, x, d, s, tf, v, r, c_cmd, u):
-    o[0] = t
-    o[1] = x[0]
-    o[2] = x[1]
-    o[3] = d[0] * (s[0] + tf[0]) + d[1] * (s[1] + tf[1])
-    for i in range(2):
-        o[4 + i] = s[i]
-        o[6 + i] = tf[i]
-        o[8 + i] = v[i]
-        o[10 + i] = r[i]
-        o[12 + i] = c_cmd[i]
-        o[14 + i] = u[i]
-
-
-@njit(cache=True)
-def _rk4(x, z0, z1, z2, tf, p, dt, k):
-    """One RK4 step with leg forces tf held, road at t (z0), t + dt/2 (z1), t + dt (z2); k: (5, 4) scratch."""
-    xt = k[4]
-    _deriv(x, z0, tf, p, k[0])
-    for q in range(4):
-        xt[q] = x[q] + 0.5 * dt * k[0, q]
-    _deriv(xt, z1, tf, p, k[1])
-    for q in range(4):
-        xt[q] = x[q] + 0.5 * dt * k[1, q]
-    _deriv(xt, z1, tf, p, k[2])
-    for q in range(4):
-        xt[q] = x[q] + dt * k[2, q]
-    _deriv(xt, z2, tf, p, k[3])
-    for q in range(4):
-        x[q] += dt / 6.0 * (k[0, q] + 2.0 * k[1, q] + 2.0 * k[2, q] + k[3, q])
-
-
-@njit(cache=True)
+@cached_njit
 def run_loop_ideal(dt, zeta_h, zeta_dot_h, p, law, lp, c_min, c_max):
     """Closed loop with the ideal damper T = c V; returns the (n_steps, 16) record (see ``simulate``)."""
     n_steps = (zeta_h.shape[0] - 1) // 2
@@ -158,41 +90,13 @@ def run_loop_ideal(dt, zeta_h, zeta_dot_h, p, law, lp, c_min, c_max):
     scratch = np.empty((5, 4))
     for step in range(n_steps):
         j = 2 * step
-        _sense(x, xs, kk, zeta_h[j], zeta_dot_h[j], r, v, s, body_v, road_v)
+        sense_legs(x, xs, kk, zeta_h[j], zeta_dot_h[j], r, v, s, body_v, road_v)
         requested_damping(law, lp, c_min, c_max, v, s, d, body_v, road_v, work, c_cmd)
         for i in range(2):
             tf[i] = c_cmd[i] * v[i]
-        _record(out[step], step * dt, x, d, s, tf, v, r, c_cmd, c_cmd)
-        _rk4(x, zeta_h[j], zeta_h[j + 1], zeta_h[j + 2], tf, p, dt, scratch)
+        record_step(out[step], step * dt, x, d, s, tf, v, r, c_cmd, c_cmd)
+        rk4_step(x, zeta_h[j], zeta_h[j + 1], zeta_h[j + 2], tf, p, dt, scratch)
     return out
-
-
-def flush_numba_cache(func) -> None:
-    """Drop a numba dispatcher's on-disk cache (private numba API; a no-op if it changes)."""
-    cache = getattr(func, "_cache", None)
-    if cache is not None:
-        cache.flush()
-
-
-def flush_if_sources_changed(func, stamp_name: str, sources: list[Path]) -> None:
-    """numba's on-disk cache only tracks the defining file; flush ``func``'s cache when any of
-    ``sources`` (the files of the functions it calls) changed since the stamp was written."""
-    digest = hashlib.sha256(b"".join(Path(f).read_bytes() for f in sources)).hexdigest()
-    stamp = Path(__file__).parent / "__pycache__" / stamp_name
-    try:
-        if stamp.read_text() == digest:
-            return
-    except OSError:
-        pass
-    flush_numba_cache(func)
-    try:
-        stamp.parent.mkdir(exist_ok=True)
-        stamp.write_text(digest)
-    except OSError:
-        pass
-
-
-flush_if_sources_changed(run_loop_ideal, "control-loop-ideal.sha256", [Path(laws.__file__), Path(__file__)])
 
 
 def simulate(

@@ -26,7 +26,8 @@ Spencer y branch is the trapezoidal rule (A-stable).
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+
+from pzdrig.numba_cache import cached_njit
 
 HEADER = 8
 BLOCK = 18
@@ -41,7 +42,7 @@ def make_state() -> np.ndarray:
     return np.zeros(STATE_SIZE)
 
 
-@njit(cache=True, inline="always")
+@cached_njit(inline="always")
 def param(coeffs, i, u):
     """Value of base parameter i at control input u."""
     base = HEADER + BLOCK * i
@@ -66,7 +67,7 @@ def param(coeffs, i, u):
     return coeffs[vals + n - 1]
 
 
-@njit(cache=True, inline="always")
+@cached_njit(inline="always")
 def _abs_pow(z, n):
     a = abs(z)
     if n == 2.0:
@@ -76,7 +77,7 @@ def _abs_pow(z, n):
     return a ** n
 
 
-@njit(cache=True)
+@cached_njit
 def z_update(z0, ds, big_a, gamma_frac, n):
     """Backward-Euler step of dz/ds = A (1 - (1 - g + g sgn(ds z)) |z|^n); returns (z1, dz1/dds)."""
     if ds == 0.0:
@@ -109,14 +110,14 @@ def z_update(z0, ds, big_a, gamma_frac, n):
     return z0, 0.0
 
 
-@njit(cache=True)
+@cached_njit
 def _loading_flow(z0, s, big_a):
     """dz/ds = A (1 - z^2), z0 in (-1, 1) after a sign change or z0 >= 0, s >= 0: exact (tanh)."""
     zc = min(max(z0, -1.0 + 1e-15), 1.0 - 1e-15)
     return np.tanh(np.arctanh(zc) + big_a * s)
 
 
-@njit(cache=True)
+@cached_njit
 def z_flow2(z0, ds, big_a, gamma_frac):
     """Exact flow of dz/ds = A (1 - (1 - g + g sgn(ds z)) z^2) (n = 2) over ds; returns (z1, dz/ds at z1).
 
@@ -156,7 +157,7 @@ def z_flow2(z0, ds, big_a, gamma_frac):
     return z1 * sign, big_a * (1.0 - z1 * z1)
 
 
-@njit(cache=True)
+@cached_njit
 def z_flow1(z0, ds, big_a, gamma_frac):
     """Exact flow for n = 1: loading z = 1 - (1 - z0) exp(-A s); unloading (K = A (1 - 2 g))
     z = (z0 + A/K) exp(K s) - A/K (linear if K = 0) until z crosses zero."""
@@ -182,7 +183,7 @@ def z_flow1(z0, ds, big_a, gamma_frac):
     return z1 * sign, big_a * (1.0 - z1)
 
 
-@njit(cache=True)
+@cached_njit
 def z_step(z0, ds, big_a, gamma_frac, n):
     """z after a displacement increment ds, and dz/ds there: exact for n = 1 and 2, backward Euler otherwise."""
     if n == 2.0:
@@ -192,7 +193,7 @@ def z_step(z0, ds, big_a, gamma_frac, n):
     return z_update(z0, ds, big_a, gamma_frac, n)
 
 
-@njit(cache=True)
+@cached_njit
 def track_amplitudes(state, x_m, v_m_s):
     """Update the stroke amplitude X (state[6], m) and velocity amplitude V (state[7], m/s) of the last
     completed half-cycle: X = half the travel between the last two displacement extremes, V = the largest
@@ -226,7 +227,7 @@ def track_amplitudes(state, x_m, v_m_s):
         state[12] = max(state[12], speed)
 
 
-@njit(cache=True)
+@cached_njit
 def step(state, coeffs, x_m, v_m_s, u, dt_s):
     """Advance the model by dt_s to the new sample (x_m, v_m_s, u) and return the force (N).
 
@@ -375,7 +376,7 @@ def step(state, coeffs, x_m, v_m_s, u, dt_s):
     return force
 
 
-@njit(cache=True)
+@cached_njit
 def simulate_records(coeffs, time_s, x_m, v_m_s, u, starts, out):
     """Simulate concatenated records; record r is [starts[r], starts[r+1]); the state resets at each."""
     state = np.zeros(STATE_SIZE)
@@ -390,7 +391,7 @@ def simulate_records(coeffs, time_s, x_m, v_m_s, u, starts, out):
 PREFIX_SUBSTEP_FACTOR = 16.0  # looser sub-step criterion for the unscored history before a fit window
 
 
-@njit(cache=True)
+@cached_njit
 def simulate_window(coeffs, time_s, x_m, v_m_s, u, n_prefix, out):
     """One record from a fresh state, its first ``n_prefix`` samples (the history before a fit window,
     not scored) with a PREFIX_SUBSTEP_FACTOR x looser sub-step criterion: the trapezoidal y branch and

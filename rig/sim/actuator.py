@@ -14,7 +14,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+
+from pzdrig.numba_cache import cached_njit
 
 MODE_HOLD, MODE_SINE, MODE_RAMP = 0, 1, 2
 
@@ -63,7 +64,7 @@ class ActuatorParams:
         )
 
 
-@njit(cache=True)
+@cached_njit
 def reference_step(st, cmd, dt):
     """Advance the position reference by dt according to the command vector."""
     mode = int(cmd[AC_MODE])
@@ -89,7 +90,7 @@ def reference_step(st, cmd, dt):
         st[AS_XREF] = cmd[AC_OFFSET] + cmd[AC_AMP] * math.sin(st[AS_PHASE])
 
 
-@njit(cache=True)
+@cached_njit
 def actuator_step(st, ap, cmd, damper_force_n, dt):
     """Advance the piston by dt against the damper force (N, +x pulls the rod out)."""
     st[AS_PS] += (cmd[AC_PS_TARGET] - st[AS_PS]) * dt / ap[AP_PS_TAU]

@@ -10,7 +10,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+
+from pzdrig.numba_cache import cached_njit
 
 AM_TAU, AM_I_MAX = range(2)
 # state: output voltage, current, flags
@@ -30,7 +31,7 @@ class AmplifierParams:
         return np.array([self.small_signal_time_constant_s, self.current_limit_a])
 
 
-@njit(cache=True)
+@cached_njit
 def amplifier_step(st, am, target_v, slew_v_per_s, capacitance_f, dt):
     """Advance the output by dt towards target_v; returns the output voltage (V)."""
     v = st[AMS_V]

@@ -28,8 +28,8 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit
 
+from pzdrig.numba_cache import cached_njit
 from rig.sim.piezo import PiezoParams, initial_piezo_state, piezo_step
 
 P_ATM_PA = 101_325.0
@@ -155,13 +155,13 @@ def initial_damper_state(params: DamperParams, temperature_c: float | None = Non
     return st
 
 
-@njit(cache=True)
+@cached_njit
 def viscosity_pa_s(dp, temperature_c):
     """Dynamic viscosity (Pa*s) at the oil temperature: exponential law about the reference."""
     return dp[DP_MU_REF] * math.exp(-dp[DP_MU_K] * (temperature_c - dp[DP_T_REF]))
 
 
-@njit(cache=True)
+@cached_njit
 def gap_flow(dp, delta_p, gap_m, mu):
     """Flow (m^3/s) through the gap for a pressure drop delta_p (Pa), and its derivative dQ/d(dp)."""
     w = dp[DP_W]
@@ -173,7 +173,7 @@ def gap_flow(dp, delta_p, gap_m, mu):
     return q, 1.0 / (r_lam + 2.0 * r_turb * abs(q))
 
 
-@njit(cache=True)
+@cached_njit
 def damper_step(ds, dp, x, v, stack_extension_m, dt, thermal):
     """Advance the damper by dt at rod position x (m, from mid-stroke) and velocity v (m/s).
 
@@ -240,7 +240,7 @@ def damper_step(ds, dp, x, v, stack_extension_m, dt, thermal):
     return force
 
 
-@njit(cache=True)
+@cached_njit
 def _prescribed_cycles(ds, dp, pzs, pz, voltage_v, amplitude_m, omega, dt, n_warm, n_cycle, out):
     """Sinusoidal motion x = A sin(wt), voltage held; records one cycle after warm-up into ``out``.
 

@@ -13,7 +13,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+
+from pzdrig.numba_cache import cached_njit
 
 # parameter vector layout
 PZ_D, PZ_ALPHA, PZ_BETA, PZ_GAMMA, PZ_TAU, PZ_CAP = range(6)
@@ -52,7 +53,7 @@ def initial_piezo_state(voltage_v: float = 0.0, params: PiezoParams | None = Non
     return np.array([0.0, p.strain_coefficient_m_per_v * voltage_v, voltage_v])
 
 
-@njit(cache=True)
+@cached_njit
 def piezo_step(st, pz, voltage_v, dt):
     """Advance the stack by dt with the present amplifier output voltage; returns extension (m)."""
     dv = voltage_v - st[PZS_V_PREV]

@@ -12,8 +12,8 @@ import threading
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit
 
+from pzdrig.numba_cache import cached_njit
 from rig.sim.actuator import (
     AC_ENABLED,
     AC_MODE,
@@ -51,7 +51,7 @@ class PlantParams:
     initial_temperature_c: float = 40.0
 
 
-@njit(cache=True, nogil=True)
+@cached_njit(nogil=True)
 def run_steps(
     n_steps, t0, dt, ds, dp, pzs, pz, acs, ap, acmd, ams, am, amcmd, t_next_sample, sample_period, out
 ):

@@ -11,14 +11,14 @@ latency): what is left of an identified lag beyond this truth is the rig's comma
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
+from pzdrig.numba_cache import cached_njit
 from rig.sim.amplifier_model import AMS_V, N_AMP_STATE, AmplifierParams, amplifier_step
 from rig.sim.damper import DamperParams, _walk_voltage, damper_step, initial_damper_state
 from rig.sim.piezo import PZS_S, PiezoParams, initial_piezo_state, piezo_step
 
 
-@njit(cache=True)
+@cached_njit
 def _driven(ds, dp, pzs, pz, ams, am, slew, capacitance, t, x, v, command, substeps, out):
     """out[k]: force (N) at sample k; between samples k-1 and k the motion is linear and the command is
     command[k] (the setpoint in force at sample k)."""

@@ -11,12 +11,12 @@ import numpy as np
 import pandas as pd
 import pytest
 from id_synth import synthetic_tests, write_manifest, write_run
-from numba import njit
 
 from identify import kernels
 from identify.errors import ModelFileError
 from identify.export import SCHEMA, load_controller_model, write_export
 from identify.jobs import run_identification
+from pzdrig.numba_cache import cached_njit
 
 CONDITIONS = [(u, amp, freq) for u in (0.0, 0.5, 1.0) for amp, freq in ((0.01, 1.0), (0.005, 3.0))]
 
@@ -66,7 +66,7 @@ def test_export_maps_damping_to_input(viscous_result, tmp_path):
     assert np.all(np.diff(us) >= 0)
 
 
-@njit(cache=True)
+@cached_njit
 def _loop(coeffs, states, n_steps, dt):
     total = 0.0
     for i in range(n_steps):

@@ -25,7 +25,10 @@ class StoreWriteError(Exception):
         self.path = Path(path)
         self.errno = getattr(error, "errno", None)
         kind = "disk full" if self.errno in DISK_FULL_ERRNOS else "write error"
-        text = getattr(error, "strerror", None) or f"{type(error).__name__}: {error}"
+        if self.errno is not None:
+            text = os.strerror(self.errno)  # pyarrow's OSError carries errno but a message of its own
+        else:
+            text = getattr(error, "strerror", None) or f"{type(error).__name__}: {error}"
         super().__init__(f"{kind} writing {store} {self.path}: {text}")
 
 

@@ -4,8 +4,10 @@ Rows are buffered in memory and written as a new segment file at least every ``f
 (<= 1 s), so a crash loses at most that much. Each file is written under a temporary name, fsync'd,
 renamed into place and its directory fsync'd (``durable.replace_durably``): a segment on disk is
 always complete and readable, after a kill -9 or a power cut too. A failed write (disk full, EIO ...)
-removes the partial file, is raised as ``StoreWriteError`` and handed to ``on_error``; the flush
-thread then stops (a dead flush thread is never silent: any exception there goes to ``on_error``).
+removes the partial file, keeps its rows buffered (the next flush, e.g. ``close``, tries them again,
+so the segments on disk never have a hole), is raised as ``StoreWriteError`` and handed to
+``on_error``; the flush thread then stops (a dead flush thread is never silent: any exception there
+goes to ``on_error``).
 """
 
 from __future__ import annotations
@@ -50,10 +52,10 @@ class SegmentWriter:
         self.samples_dir = samples_dir
         self.on_error = on_error
         self.error: BaseException | None = None  # the first failed write, if any
-        self.rows_lost = 0                       # rows of failed flushes (never on disk)
         self.samples_dir.mkdir(parents=True, exist_ok=True)
         self.flush_period_s = flush_period_s
         self._lock = threading.Lock()
+        self._flush_lock = threading.Lock()  # one flush at a time: segments stay in row order
         self._rows: list[tuple] = []
         self._next_index = len(list(samples_dir.glob(SEGMENT_GLOB)))
         self.rows_written = 0
@@ -66,8 +68,17 @@ class SegmentWriter:
         with self._lock:
             self._rows.append(row)
 
+    @property
+    def rows_pending(self) -> int:
+        """Rows appended but not (yet) on disk."""
+        return len(self._rows)
+
     def flush(self) -> Path | None:
         """Write buffered rows as one new segment; return its path (None if nothing buffered)."""
+        with self._flush_lock:
+            return self._flush()
+
+    def _flush(self) -> Path | None:
         with self._lock:
             rows, self._rows = self._rows, []
             if not rows:
@@ -85,7 +96,8 @@ class SegmentWriter:
             replace_durably(tmp, path)
         except OSError as exc:
             remove_quietly(tmp)
-            self.rows_lost += len(rows)
+            with self._lock:
+                self._rows[:0] = rows  # kept for the next try
             error = StoreWriteError("segment", path, exc)
             self._report(error)
             raise error from exc

@@ -1,4 +1,5 @@
-"""``pzdrig serve`` (capture service under uvicorn) and ``pzdrig users`` (tokens)."""
+"""``pzdrig serve`` (capture service under uvicorn) and ``pzdrig users`` (users, tokens: add, issue, list,
+revoke)."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ import os
 import signal
 import sqlite3
 import sys
+import time
 from pathlib import Path
 
 from service.storage.db import ROLES
@@ -85,21 +87,77 @@ def users(args: argparse.Namespace) -> int:
     settings = _settings(args)
     db = Database(settings.database_path)
     try:
-        if args.users_command == "add":
-            try:
-                token = db.add_user(args.name, args.role)
-            except sqlite3.IntegrityError:
-                print(f"pzdrig users add: user '{args.name}' already exists in {settings.database_path}",
-                      file=sys.stderr)
-                return 1
-            print(f"user '{args.name}' (role {args.role}) added to {settings.database_path}; token (shown once):")
-            print(token)
-        else:
-            for user in db.users():
-                print(f"{user['name']}\t{user['role']}")
+        return USERS_COMMANDS[args.users_command](db, args, settings.database_path)
     finally:
         db.close()
+
+
+def _expires_at_s(args: argparse.Namespace) -> float | None:
+    days = getattr(args, "expires_in_days", None)
+    return None if days is None else time.time() + days * 86400.0
+
+
+def _expiry_text(expires_at_s: float | None) -> str:
+    return "never expires" if expires_at_s is None else \
+        "expires " + time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(expires_at_s))
+
+
+def _users_add(db, args: argparse.Namespace, database: Path) -> int:
+    expires_at_s = _expires_at_s(args)
+    try:
+        token = db.add_user(args.name, args.role, expires_at_s)
+    except sqlite3.IntegrityError:
+        print(f"pzdrig users add: user '{args.name}' already exists in {database}", file=sys.stderr)
+        return 1
+    print(f"user '{args.name}' (role {args.role}) added to {database}; token ({_expiry_text(expires_at_s)}), "
+          f"shown once:")
+    print(token)
     return 0
+
+
+def _users_list(db, args: argparse.Namespace, database: Path) -> int:
+    for user in db.users():
+        print(f"{user['name']}\t{user['role']}")
+    return 0
+
+
+def _users_token(db, args: argparse.Namespace, database: Path) -> int:
+    expires_at_s = _expires_at_s(args)
+    issued = db.issue_token(args.name, expires_at_s)
+    if issued is None:
+        print(f"pzdrig users token: no user '{args.name}' in {database}", file=sys.stderr)
+        return 1
+    print(f"new token {issued[0]} for '{args.name}' ({_expiry_text(expires_at_s)}), shown once:")
+    print(issued[1])
+    return 0
+
+
+def _users_tokens(db, args: argparse.Namespace, database: Path) -> int:
+    from service.storage.db import token_active
+
+    for row in db.tokens(args.name):
+        state = "active" if token_active(row) else ("revoked" if row["revoked"] else "expired")
+        print(f"{row['id']}\t{row['user_name']}\t{state}\t{_expiry_text(row['expires_at'])}")
+    return 0
+
+
+def _users_revoke(db, args: argparse.Namespace, database: Path) -> int:
+    if args.token_id is not None:
+        owned = any(row["id"] == args.token_id for row in db.tokens(args.name))
+        if not owned or not db.revoke_token(args.token_id, by="cli"):
+            print(f"pzdrig users revoke: '{args.name}' has no active token {args.token_id}", file=sys.stderr)
+            return 1
+        print(f"revoked token {args.token_id} of '{args.name}'")
+        return 0
+    if not any(user["name"] == args.name for user in db.users()):
+        print(f"pzdrig users revoke: no user '{args.name}' in {database}", file=sys.stderr)
+        return 1
+    print(f"revoked {db.revoke_user_tokens(args.name, by='cli')} token(s) of '{args.name}'")
+    return 0
+
+
+USERS_COMMANDS = {"add": _users_add, "list": _users_list, "token": _users_token, "tokens": _users_tokens,
+                  "revoke": _users_revoke}
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -117,8 +175,23 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     add = users_sub.add_parser("add", help="add a user; prints its token once")
     add.add_argument("name")
     add.add_argument("--role", required=True, choices=ROLES)
-    add.add_argument("--data-dir", type=Path, default=None)
-    add.set_defaults(func=users)
+    add.add_argument("--expires-in-days", type=_positive_days, default=None, help="token lifetime (default: none)")
     listing = users_sub.add_parser("list", help="list users and roles")
-    listing.add_argument("--data-dir", type=Path, default=None)
-    listing.set_defaults(func=users)
+    token = users_sub.add_parser("token", help="issue a new token for a user; prints it once")
+    token.add_argument("name")
+    token.add_argument("--expires-in-days", type=_positive_days, default=None, help="token lifetime (default: none)")
+    tokens = users_sub.add_parser("tokens", help="list tokens (id, user, active/revoked/expired, expiry)")
+    tokens.add_argument("name", nargs="?", default=None)
+    revoke = users_sub.add_parser("revoke", help="revoke a user's tokens (all, or --token-id); at once")
+    revoke.add_argument("name")
+    revoke.add_argument("--token-id", type=int, default=None, help="only this token (see 'pzdrig users tokens')")
+    for sub in (add, listing, token, tokens, revoke):
+        sub.add_argument("--data-dir", type=Path, default=None)
+        sub.set_defaults(func=users)
+
+
+def _positive_days(text: str) -> float:
+    days = float(text)
+    if not 0 < days <= 3650:
+        raise argparse.ArgumentTypeError(f"--expires-in-days must be in (0, 3650], got {text}")
+    return days

@@ -48,6 +48,15 @@ class Settings(BaseSettings):
     max_sequence_duration_s: float = Field(6 * 3600.0, gt=0.0, description="Longest accepted sequence")
     voltage_settle_timeout_s: float = Field(5.0, gt=0.0)
     temperature_wait_timeout_s: float = Field(600.0, gt=0.0)
+    # security (service/README.md, "Security")
+    auth_failure_limit: int = Field(10, ge=1, description="Failed sign-ins (bad tokens) per client and window "
+                                                          "before 429")
+    auth_failure_window_s: int = Field(60, ge=1, le=86400, description="Window of auth_failure_limit, s")
+    cors_origins: list[str] = Field(default_factory=list, description="Origins allowed by CORS; empty: closed")
+    import_dir: Path | None = Field(None, description="Folder that POST /identifications may read sources from; "
+                                                      "default <data_dir>/import")
+    audit_body_max_bytes: int = Field(4096, ge=0, le=1_000_000, description="Request body kept per audit entry")
+    upload_max_bytes: int = Field(256 * 2**20, ge=1, description="Largest file of POST /identifications/upload")
 
     @classmethod
     def settings_customise_sources(
@@ -71,3 +80,8 @@ class Settings(BaseSettings):
     @property
     def runs_dir(self) -> Path:
         return self.data_dir / "runs"
+
+    @property
+    def import_path(self) -> Path:
+        """The import folder (``import_dir`` or ``<data_dir>/import``)."""
+        return self.import_dir if self.import_dir is not None else self.data_dir / "import"

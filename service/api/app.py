@@ -1,21 +1,33 @@
-"""The FastAPI app: routers under /api/v1, JSON errors, audit of state-changing calls, web page at /."""
+"""The FastAPI app: routers under /api/v1, JSON errors, audit of state-changing calls, sign-in rate limit,
+CORS (closed unless ``Settings.cors_origins``), web page at /."""
 
 from __future__ import annotations
 
 from contextlib import asynccontextmanager
 from pathlib import Path
 
-from fastapi import FastAPI, Request
+from fastapi import FastAPI
+from fastapi.middleware.cors import CORSMiddleware
 from fastapi.responses import FileResponse
 from fastapi.staticfiles import StaticFiles
 
 from pzdrig import __version__
-from service.api import errors, routes_catalog, routes_events, routes_jobs, routes_rig, routes_runs
+from service.api import (
+    errors,
+    routes_catalog,
+    routes_events,
+    routes_jobs,
+    routes_rig,
+    routes_runs,
+    routes_tokens,
+    routes_uploads,
+)
+from service.api.audit import AuditMiddleware
+from service.api.sign_in_limit import SignInLimiter
 from service.runtime import Service
 
 API_PREFIX = "/api/v1"
 WEB_DIR = Path(__file__).resolve().parents[1] / "web"
-STATE_CHANGING = {"POST", "PUT", "PATCH", "DELETE"}
 
 
 def create_app(service: Service, manage_lifecycle: bool = True) -> FastAPI:
@@ -37,18 +49,13 @@ def create_app(service: Service, manage_lifecycle: bool = True) -> FastAPI:
     app.state.service = service
     errors.install(app)
 
-    @app.middleware("http")
-    async def audit(request: Request, call_next):
-        response = await call_next(request)
-        if request.method in STATE_CHANGING and request.url.path.startswith(API_PREFIX):
-            principal = getattr(request.state, "principal", None)
-            try:
-                service.db.audit(principal.name if principal else None, principal.role if principal else None,
-                                 request.method, request.url.path, response.status_code,
-                                 getattr(request.state, "audit_detail", ""))
-            except Exception:  # the database is closed during shutdown
-                pass
-        return response
+    app.state.sign_in_limiter = SignInLimiter(service.settings.auth_failure_limit,
+                                              service.settings.auth_failure_window_s)
+    app.add_middleware(AuditMiddleware, service=service, prefix=API_PREFIX,
+                       max_body_bytes=service.settings.audit_body_max_bytes)
+    if service.settings.cors_origins:  # closed by default: no Access-Control-* headers at all
+        app.add_middleware(CORSMiddleware, allow_origins=list(service.settings.cors_origins),
+                           allow_methods=["GET", "POST", "DELETE"], allow_headers=["Authorization", "Content-Type"])
 
     @app.get(f"{API_PREFIX}/health", tags=["service"])
     def health() -> dict:
@@ -56,7 +63,7 @@ def create_app(service: Service, manage_lifecycle: bool = True) -> FastAPI:
         return {"status": "ok", "version": __version__, "data_dir": str(service.data_dir),
                 "simulated": service.sim is not None}
 
-    for module in (routes_runs, routes_rig, routes_catalog, routes_events, routes_jobs):
+    for module in (routes_runs, routes_rig, routes_catalog, routes_tokens, routes_events, routes_uploads, routes_jobs):
         app.include_router(module.router, prefix=API_PREFIX)
 
     @app.get("/", include_in_schema=False)

@@ -13,7 +13,7 @@ from service.engine.states import InvalidTransition
 from service.sequences import LimitError
 
 ERROR_KINDS = {400: "bad_request", 401: "unauthorized", 403: "forbidden", 404: "not_found", 405: "method_not_allowed",
-               409: "conflict", 422: "validation_error", 503: "unavailable"}
+               409: "conflict", 422: "validation_error", 429: "too_many_requests", 503: "unavailable"}
 LIMIT_KEYS = ("le", "ge", "lt", "gt", "max_length", "min_length", "pattern", "expected")
 
 

@@ -55,11 +55,20 @@ class UserIn(BaseModel):
     model_config = ConfigDict(extra="forbid")
     name: str = Field(min_length=1, max_length=100, pattern=r"^[A-Za-z0-9_.@-]+$")
     role: str = Field(pattern="^(viewer|operator|engineer|admin)$")
+    expires_in_days: float | None = Field(None, gt=0, le=3650, description="token lifetime; absent: no expiry")
+
+
+class TokenIn(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    expires_in_days: float | None = Field(None, gt=0, le=3650, description="token lifetime; absent: no expiry")
 
 
 class IdentificationIn(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    sources: list[str] = Field(min_length=1, max_length=100, description="run ids or run directories/manifests")
+    sources: list[str] = Field(min_length=1, max_length=100,
+                               description="run ids, or paths relative to the import folder "
+                                           "(Settings.import_dir): manifests, folders with manifest.toml, "
+                                           "run directories")
     model: str = Field("auto", min_length=1, max_length=50)
     damper_id: str | None = Field(None, max_length=100)
     seed: int = Field(0, ge=0, le=2**31 - 1)

@@ -105,16 +105,23 @@ def list_users(request: Request, _: auth.Principal = Depends(auth.admin)) -> lis
 
 @router.post("/users", status_code=201, tags=["users"])
 def add_user(body: UserIn, request: Request, _: auth.Principal = Depends(auth.admin)) -> dict[str, Any]:
-    """Create a user; the token is returned once and stored only hashed."""
+    """Create a user; the token is returned once and stored only hashed (``expires_in_days``: optional)."""
+    expires_at_s = None if body.expires_in_days is None else time.time() + body.expires_in_days * 86400.0
     try:
-        token = request.app.state.service.db.add_user(body.name, body.role)
+        token = request.app.state.service.db.add_user(body.name, body.role, expires_at_s)
     except sqlite3.IntegrityError as exc:
         raise HTTPException(409, f"user '{body.name}' already exists") from exc
     request.state.audit_detail = f"user {body.name} role {body.role}"
-    return {"name": body.name, "role": body.role, "token": token}
+    return {"name": body.name, "role": body.role, "token": token, "expires_at_s": expires_at_s}
 
 
 @router.get("/audit", tags=["users"])
 def audit_log(request: Request, limit: int = Query(200, ge=1, le=10000),
+              user: str | None = Query(None, min_length=1, max_length=100, description="exact user name"),
+              path_prefix: str | None = Query(None, min_length=1, max_length=500, description="e.g. /api/v1/rig"),
+              since_s: float | None = Query(None, ge=0, description="entries at or after this Unix time, s"),
               _: auth.Principal = Depends(auth.admin)) -> list[dict[str, Any]]:
-    return request.app.state.service.db.query("SELECT * FROM audit ORDER BY id DESC LIMIT ?", (limit,))
+    """State-changing calls, newest first: user, role, method, path, status, detail and ``request``
+    (query and body as JSON, secrets redacted, size-bounded)."""
+    rows = request.app.state.service.db.audit_entries(user, path_prefix, since_s, limit)
+    return [{**row, "request": json.loads(row["request"]) if row.get("request") else None} for row in rows]

@@ -11,10 +11,15 @@ from service.api import auth
 
 router = APIRouter(tags=["events"])
 KEEPALIVE_S = 10.0
+TOKEN_CHECK_S = 1.0
+"""An open stream re-checks its token this often (s) and ends once the token is revoked or expired."""
+TOKEN_ENDED = 'event: auth\ndata: {"error": "unauthorized", "detail": "token revoked or expired"}\n\n'
 
 
-def _stream(request: Request, run_id: str | None, max_seconds: float | None) -> StreamingResponse:
+def _stream(request: Request, run_id: str | None, max_seconds: float | None,
+            principal: auth.Principal) -> StreamingResponse:
     hub = request.app.state.service.hub
+    db = request.app.state.service.db
     subscription = hub.subscribe(run_id)
     loop = asyncio.get_running_loop()
     deadline = None if max_seconds is None else loop.time() + max_seconds
@@ -22,16 +27,23 @@ def _stream(request: Request, run_id: str | None, max_seconds: float | None) -> 
     async def events():
         try:
             yield "retry: 2000\n\n"
+            last_sent = loop.time()
             while True:
-                timeout = KEEPALIVE_S if deadline is None else min(KEEPALIVE_S, deadline - loop.time())
+                timeout = TOKEN_CHECK_S if deadline is None else min(TOKEN_CHECK_S, deadline - loop.time())
                 if timeout <= 0 or await request.is_disconnected():
+                    break
+                if principal.token_id is not None and not db.token_is_active(principal.token_id):
+                    yield TOKEN_ENDED
                     break
                 try:
                     event, payload = await asyncio.wait_for(subscription.queue.get(), timeout)
                 except TimeoutError:
-                    yield ": keepalive\n\n"
+                    if loop.time() - last_sent >= KEEPALIVE_S:
+                        yield ": keepalive\n\n"
+                        last_sent = loop.time()
                     continue
                 yield f"event: {event}\ndata: {payload}\n\n"
+                last_sent = loop.time()
         finally:
             hub.unsubscribe(subscription)
 
@@ -41,15 +53,16 @@ def _stream(request: Request, run_id: str | None, max_seconds: float | None) -> 
 
 @router.get("/events", response_class=StreamingResponse)
 async def all_events(request: Request, max_seconds: float | None = Query(None, gt=0, le=86400),
-                     _: auth.Principal = Depends(auth.viewer)) -> StreamingResponse:
-    """Every live event (text/event-stream); ``max_seconds`` closes the stream after that long."""
-    return _stream(request, None, max_seconds)
+                     principal: auth.Principal = Depends(auth.viewer)) -> StreamingResponse:
+    """Every live event (text/event-stream); ``max_seconds`` closes the stream after that long; a revoked
+    or expired token ends it with an ``auth`` event."""
+    return _stream(request, None, max_seconds, principal)
 
 
 @router.get("/runs/{run_id}/events", response_class=StreamingResponse)
 async def run_events(run_id: str, request: Request, max_seconds: float | None = Query(None, gt=0, le=86400),
-                     _: auth.Principal = Depends(auth.viewer)) -> StreamingResponse:
+                     principal: auth.Principal = Depends(auth.viewer)) -> StreamingResponse:
     """Live events of one run (text/event-stream)."""
     if request.app.state.service.db.get_run(run_id) is None:
         raise HTTPException(404, f"run '{run_id}' not found")
-    return _stream(request, run_id, max_seconds)
+    return _stream(request, run_id, max_seconds, principal)

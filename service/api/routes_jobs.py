@@ -16,6 +16,7 @@ from fastapi import APIRouter, Depends, HTTPException, Request
 from fastapi.responses import Response
 
 from service.api import auth
+from service.api.job_sources import public_error, source_paths
 from service.api.models import IdentificationIn, ValidationIn
 from service.engine.engine import jsonable
 from service.runtime import new_run_id
@@ -26,11 +27,11 @@ log = logging.getLogger(__name__)
 CONTROLLER_FILE = "controller.json"
 
 
-def _job_dir(request: Request, job_id: str) -> Path:
+def job_dir(request: Request, job_id: str) -> Path:
     return request.app.state.service.data_dir / "identifications" / job_id
 
 
-def _run_job(service: Any, job_id: str, body: IdentificationIn, directory: Path) -> None:
+def _run_job(service: Any, job_id: str, body: IdentificationIn, sources: list[Path], directory: Path) -> None:
     db = service.db
 
     def progress(fraction: float, message: str = "") -> None:
@@ -41,8 +42,6 @@ def _run_job(service: Any, job_id: str, body: IdentificationIn, directory: Path)
         from identify.jobs import run_identification
 
         db.execute("UPDATE identifications SET state = 'running' WHERE id = ?", (job_id,))
-        sources = [str(service.settings.runs_dir / s) if (service.settings.runs_dir / s).is_dir() else s
-                   for s in body.sources]
         result = run_identification(sources, body.model, service.data_dir, body.seed, progress)
         directory.mkdir(parents=True, exist_ok=True)
         export = jsonable(result.controller_export)
@@ -59,11 +58,11 @@ def _run_job(service: Any, job_id: str, body: IdentificationIn, directory: Path)
     except Exception as exc:
         log.exception("identification %s failed", job_id)
         db.execute("UPDATE identifications SET state = 'failed', error = ?, finished_at = ? WHERE id = ?",
-                   (f"{type(exc).__name__}: {exc}", time.time(), job_id))
+                   (public_error(service, f"{type(exc).__name__}: {exc}"), time.time(), job_id))
 
 
 def _view(row: dict[str, Any], request: Request) -> dict[str, Any]:
-    directory = _job_dir(request, row["id"])
+    directory = job_dir(request, row["id"])
     view = dict(row)
     view["request"] = json.loads(row["request"])
     view["result"] = json.loads(row["result"]) if row.get("result") else None
@@ -77,17 +76,32 @@ def _view(row: dict[str, Any], request: Request) -> dict[str, Any]:
 @router.post("/identifications", status_code=202)
 def start_identification(body: IdentificationIn, request: Request,
                          principal: auth.Principal = Depends(auth.engineer)) -> dict[str, Any]:
-    """Start a background identification job; follow it with GET (progress 0..1)."""
+    """Start a background identification job; follow it with GET (progress 0..1).
+
+    ``sources``: run ids, or paths relative to the import folder (``Settings.import_dir``); anything
+    else (absolute, ``..``, a symbolic link out of the folder) is a 422 naming ``sources[i]``."""
     service = request.app.state.service
+    require_identify()
+    sources = source_paths(service, body.sources)
+    return launch_job(request, "ident-" + new_run_id(), body, sources, principal, body.model_dump_json())
+
+
+def require_identify() -> None:
+    """503 unless the identify area is installed."""
     try:
         import identify.jobs  # noqa: F401
     except ImportError as exc:
         raise HTTPException(503, f"identification is not available: {exc}") from exc
-    job_id = "ident-" + new_run_id()
+
+
+def launch_job(request: Request, job_id: str, body: IdentificationIn, sources: list[Path],
+               principal: auth.Principal, request_json: str) -> dict[str, Any]:
+    """Record the job (``request_json`` as its request) and run it on a thread of its own."""
+    service = request.app.state.service
     service.db.execute("INSERT INTO identifications (id, damper_id, state, request, created_by, created_at) "
-                       "VALUES (?,?,?,?,?,?)", (job_id, body.damper_id, "queued", body.model_dump_json(),
+                       "VALUES (?,?,?,?,?,?)", (job_id, body.damper_id, "queued", request_json,
                                                principal.name, time.time()))
-    threading.Thread(target=_run_job, args=(service, job_id, body, _job_dir(request, job_id)),
+    threading.Thread(target=_run_job, args=(service, job_id, body, sources, job_dir(request, job_id)),
                      name=f"identify-{job_id}", daemon=True).start()
     request.state.audit_detail = f"identification {job_id}"
     return {"id": job_id, "state": "queued", "location": f"/api/v1/identifications/{job_id}"}
@@ -110,7 +124,7 @@ def get_identification(job_id: str, request: Request, _: auth.Principal = Depend
 @router.get("/identifications/{job_id}/plots/{name}", response_class=Response)
 def identification_plot(job_id: str, name: str, request: Request,
                         _: auth.Principal = Depends(auth.viewer)) -> Response:
-    path = _job_dir(request, job_id) / name
+    path = job_dir(request, job_id) / name
     if "/" in name or ".." in name or not path.is_file():
         raise HTTPException(404, f"plot '{name}' of identification '{job_id}' not found")
     return Response(path.read_bytes(), media_type="image/png")
@@ -165,7 +179,7 @@ def controller_params(damper_id: str, request: Request, _: auth.Principal = Depe
 @router.post("/validations", tags=["validation"])
 def validate(body: ValidationIn, request: Request, _: auth.Principal = Depends(auth.engineer)) -> dict[str, Any]:
     """Closed-loop validation of an identification's controller model on a scenario (control area)."""
-    path = _job_dir(request, body.identification_id) / CONTROLLER_FILE
+    path = job_dir(request, body.identification_id) / CONTROLLER_FILE
     if not path.is_file():
         raise HTTPException(404, f"identification '{body.identification_id}' has no controller export")
     try:

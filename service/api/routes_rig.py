@@ -47,7 +47,7 @@ def rig_status(request: Request, _: auth.Principal = Depends(auth.viewer)) -> di
 
 @router.post("/rig/estop", status_code=202)
 def estop(request: Request, body: EstopRequest | None = None,
-          principal: auth.Principal = Depends(auth.viewer)) -> dict[str, Any]:
+          principal: auth.Principal = Depends(auth.estop_any_role)) -> dict[str, Any]:
     """Emergency stop: sent to the rig at once from this request thread, bypassing the run queue."""
     reason = f"{(body or EstopRequest()).reason} (by {principal.name})"
     run_id = request.app.state.service.engine.estop(reason)

@@ -75,7 +75,8 @@ def sim_api(tmp_path_factory: pytest.TempPathFactory):
     from service.settings import Settings
 
     data_dir: Path = tmp_path_factory.mktemp("service-data")
-    settings = Settings(data_dir=data_dir, sim=True, flush_period_s=0.25)
+    # the role matrix presents hundreds of bad tokens from one client: the sign-in limit is tested on its own
+    settings = Settings(data_dir=data_dir, sim=True, flush_period_s=0.25, auth_failure_limit=1_000_000)
     service = Service.build(settings)
     tokens = {role: service.db.add_user(f"user-{role}", role) for role in ROLES}
     app = create_app(service)

@@ -40,6 +40,11 @@ REQUIRED = {
     ("GET", "/api/v1/users"): "admin",
     ("POST", "/api/v1/users"): "admin",
     ("GET", "/api/v1/audit"): "admin",
+    ("GET", "/api/v1/users/{name}/tokens"): "admin",
+    ("POST", "/api/v1/users/{name}/tokens"): "admin",
+    ("DELETE", "/api/v1/users/{name}/tokens"): "admin",
+    ("DELETE", "/api/v1/tokens/{token_id}"): "admin",
+    ("POST", "/api/v1/identifications/upload"): "engineer",
     ("POST", "/api/v1/identifications"): "engineer",
     ("GET", "/api/v1/identifications"): "viewer",
     ("GET", "/api/v1/identifications/{job_id}"): "viewer",
@@ -48,7 +53,7 @@ REQUIRED = {
     ("POST", "/api/v1/validations"): "engineer",
 }
 PATH_VALUES = {"run_id": "no-such-run", "damper_id": "no-such-damper", "name": "no-such-template",
-               "sequence_id": "999999", "job_id": "no-such-job"}
+               "sequence_id": "999999", "job_id": "no-such-job", "token_id": "999999"}
 # bodies that are refused after auth (422/404), so an allowed call never moves the rig
 BODIES = {"/api/v1/runs": {}, "/api/v1/dampers": {}, "/api/v1/sequences": {}, "/api/v1/users": {},
           "/api/v1/identifications": {}, "/api/v1/validations": {}}

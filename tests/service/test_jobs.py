@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
 import pytest
@@ -9,6 +10,22 @@ import pytest
 from tests.service.conftest import TERMINAL
 
 SAMPLE_RUN = Path(__file__).resolve().parents[2] / "sample_logs" / "characterisation-sim"
+
+
+def imported(api, run: Path) -> str:
+    """``run`` copied into the service's import folder; its path relative to that folder (what the API takes)."""
+    target = api.service.settings.import_path / run.name
+    if not target.is_dir():
+        shutil.copytree(run, target)
+    return run.name
+
+
+def broken_manifest(api, name: str = "broken.toml") -> str:
+    """A manifest in the import folder that parses but names no [input]: the job fails loading it."""
+    path = api.service.settings.import_path / name
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text('[format]\nkind = "text"\ncolumns = ["time", "displacement", "force"]\n')
+    return name
 
 
 def _completed_job(api, body: dict) -> tuple[str, dict]:
@@ -26,7 +43,7 @@ def test_identification_job_export_and_validation(api) -> None:
     pytest.importorskip("identify.jobs")
     if not (SAMPLE_RUN / "run.json").is_file():
         pytest.skip(f"{SAMPLE_RUN} absent (python -m service.tools.record_sample_logs)")
-    body = {"sources": [str(SAMPLE_RUN)], "model": "viscous", "damper_id": "pzd-sim-jobs", "seed": 0}
+    body = {"sources": [imported(api, SAMPLE_RUN)], "model": "viscous", "damper_id": "pzd-sim-jobs", "seed": 0}
     assert api.post("/identifications", role="operator", json=body).status_code == 403
     job_id, view = _completed_job(api, body)
     assert view["progress"] == 1
@@ -71,7 +88,8 @@ def test_identification_job_identifies_the_input_lag_from_a_switching_run(api) -
     pytest.importorskip("identify.jobs")
     if not ((SAMPLE_RUN / "run.json").is_file() and (LAG_RUN / "run.json").is_file()):
         pytest.skip(f"{SAMPLE_RUN} or {LAG_RUN} absent (python -m service.tools.record_sample_logs)")
-    body = {"sources": [str(SAMPLE_RUN), str(LAG_RUN)], "model": "viscous", "damper_id": "pzd-sim-lag", "seed": 0}
+    body = {"sources": [imported(api, SAMPLE_RUN), imported(api, LAG_RUN)], "model": "viscous",
+            "damper_id": "pzd-sim-lag", "seed": 0}
     _job_id, view = _completed_job(api, body)
     export = view["controller_export"]
     assert export["input_lag_identified"] is True
@@ -83,18 +101,23 @@ def test_identification_job_identifies_the_input_lag_from_a_switching_run(api) -
 
 def test_identification_bad_source_fails_with_reason(api) -> None:
     pytest.importorskip("identify.jobs")
-    response = api.post("/identifications", role="engineer", json={"sources": ["no-such-run"], "model": "viscous"})
-    assert response.status_code == 202
+    refused = api.post("/identifications", role="engineer", json={"sources": ["no-such-run"], "model": "viscous"})
+    assert refused.status_code == 422 and refused.json()["detail"][0]["field"] == "sources[0]"
+    assert "neither a run id" in refused.json()["detail"][0]["message"]
+    response = api.post("/identifications", role="engineer", json={"sources": [broken_manifest(api)],
+                                                                   "model": "viscous"})
+    assert response.status_code == 202, response.text
     job_id = response.json()["id"]
     view = api.wait(lambda: (v := api.get(f"/identifications/{job_id}").json())["state"] in TERMINAL and v,
                     30, "identification finished")
-    assert view["state"] == "failed" and "no-such-run" in view["error"]
+    assert view["state"] == "failed" and "import/broken.toml" in view["error"] and "[input]" in view["error"]
+    assert str(api.service.data_dir.resolve()) not in view["error"]  # shown relative to the data dir
 
 
 def test_accept_refuses_jobs_that_are_not_completed(api) -> None:
     pytest.importorskip("identify.jobs")
     response = api.post("/identifications", role="engineer",
-                        json={"sources": ["no-such-run"], "model": "viscous", "damper_id": "pzd-accept-failed"})
+                        json={"sources": [broken_manifest(api)], "model": "viscous", "damper_id": "pzd-accept-failed"})
     job_id = response.json()["id"]
     api.wait(lambda: api.get(f"/identifications/{job_id}").json()["state"] in TERMINAL, 30, "job finished")
     failed = api.post(f"/identifications/{job_id}/accept", role="engineer")

@@ -47,7 +47,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from identify.dataset import load_manifest, load_sources  # noqa: E402
-from identify.fitting import _global_start, data_scales, fit  # noqa: E402
+from identify.fitting import data_scales, fit, global_start  # noqa: E402
 from identify.jobs import prepare_dataset  # noqa: E402
 from identify.models import MODEL_NAMES, DamperModel  # noqa: E402
 from identify.problem import Problem, build_windows  # noqa: E402
@@ -154,16 +154,16 @@ def _baseline_fit(model: DamperModel, ours: Problem, z0: np.ndarray, max_nfev: i
 
 
 def _pzdrig_fit(model: DamperModel, ours: Problem, start: dict, z0: np.ndarray, max_nfev: int, repeats: int):
-    """pzdrig's own local fit (identify.fitting._least_squares), ``repeats`` times: (z, walls, cpus, sims)."""
-    from identify.fitting import _least_squares, _set_substep_reference
+    """pzdrig's own local fit (identify.fitting.local_fit), ``repeats`` times: (z, walls, cpus, sims)."""
+    from identify.fitting import local_fit, set_substep_reference
 
     walls, cpus = [], []
     z = z0
     for _ in range(repeats):
         ours.n_evals = 0
         wall0, cpu0 = _clock()
-        _set_substep_reference(model, start)
-        z, _ = _least_squares(ours, z0, max_nfev=max_nfev)
+        set_substep_reference(model, start)
+        z, _ = local_fit(ours, z0, max_nfev=max_nfev)
         wall1, cpu1 = _clock()
         walls.append(wall1 - wall0)
         cpus.append(cpu1 - cpu0)
@@ -186,15 +186,15 @@ def baseline(max_nfev: int, levels: tuple[float, ...] = (0.0, 1.0), repeats: int
         model = DamperModel.create(name, data_scales(tests), list(levels))
         ours = Problem(model, build_windows(tests))
         per_level = fit(name, tests, seed=0, de_maxiter=5).per_level
-        start = _global_start(model, per_level)  # the same start for both (a rough DE + local fit per level)
+        start = global_start(model, per_level)  # the same start for both (a rough DE + local fit per level)
         start = {p.name: start[p.name] * (1.15 if p.spec.log else 1.0) for p in model.free_params()}
         z0 = ours.unit_of(start)
         z_o, walls, cpus, sims_o = _pzdrig_fit(model, ours, start, z0, max_nfev, repeats)
         res_b, wall_b, cpu_b, sims_b = _baseline_fit(model, ours, z0, max_nfev, diff_step)
         # the baseline's parameters under pzdrig's kernel (its frozen sub-step rate as in pzdrig's fit)
-        from identify.fitting import _set_substep_reference
+        from identify.fitting import set_substep_reference
 
-        _set_substep_reference(model, start)
+        set_substep_reference(model, start)
         obj_o, obj_b_ref, obj_b = ours.cost(z_o), ours.cost(res_b.x), float(2 * res_b.cost)
         model.substep_rate_ref = 0.0
         err_o = evaluate(model.with_values(ours.values(z_o)), tests)[1][KEY]

@@ -29,11 +29,11 @@ sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__)
 sys.path[:0] = [str(ROOT), str(ROOT / "tests" / "identify")]
 
 from id_synth import synthetic_tests  # noqa: E402
-from test_recovery import CONDITIONS, FIT_KWARGS, NOISE, TRUE, _true_model  # noqa: E402
+from test_recovery import CONDITIONS, FIT_KWARGS, NOISE, TRUE, true_model  # noqa: E402
 
 from identify import uncertainty  # noqa: E402
 from identify.dataset import TestRecord  # noqa: E402
-from identify.fitting import _set_substep_reference, fit  # noqa: E402
+from identify.fitting import fit, set_substep_reference  # noqa: E402
 from identify.models import DamperModel  # noqa: E402
 from identify.preprocess import prepare  # noqa: E402
 from identify.problem import Problem, build_windows, dvalue_dunit, to_unit  # noqa: E402
@@ -50,7 +50,7 @@ def prepared(model: DamperModel, seed: int, noise: dict):
 def alternative_se(result, tests) -> dict[str, np.ndarray]:
     """se of the fit variables by each estimator, on the fitted model's Jacobian."""
     model = result.model
-    _set_substep_reference(model, model.values)
+    set_substep_reference(model, model.values)
     problem = Problem(model, build_windows(tests, points_per_cycle=FIT_KWARGS.get("points_per_cycle", 200)))
     z = problem.unit_of(model.values)
     r, jac = problem.residuals(z), problem.jacobian(z)
@@ -66,7 +66,7 @@ def alternative_se(result, tests) -> dict[str, np.ndarray]:
 
 def run(name: str, scenario: str, draws: int, first_seed: int) -> dict:
     dependence, _listed = TRUE[name]
-    model = _true_model(name)  # unlisted free parameters keep their defaults
+    model = true_model(name)  # unlisted free parameters keep their defaults
     true = dict(model.values)
     noise = NOISE[scenario]
     names = list(true)

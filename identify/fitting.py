@@ -78,7 +78,9 @@ def data_scales(tests: list[PreparedTest]) -> Scales:
                   displacement_m=max(float(np.max(np.abs(t.displacement_m))) for t in tests))
 
 
-def _least_squares(problem: Problem, z0: np.ndarray, max_nfev: int = 200) -> tuple[np.ndarray, float]:
+def local_fit(problem: Problem, z0: np.ndarray, max_nfev: int = 200) -> tuple[np.ndarray, float]:
+    """Bounded trust-region least squares from the unit-box start z0 (at most ``max_nfev`` evaluations):
+    (solution in the unit box, cost = sum of squared residuals)."""
     if len(z0) == 0:
         return z0, problem.cost(z0)
     res = least_squares(problem.residuals, np.clip(z0, 0.0, 1.0), jac=problem.jacobian, bounds=(0.0, 1.0),
@@ -93,7 +95,7 @@ def _global_search(problem: Problem, seed: int, popsize: int, maxiter: int, z0: 
     return res.x
 
 
-def _set_substep_reference(model: DamperModel, values: dict[str, float]) -> None:
+def set_substep_reference(model: DamperModel, values: dict[str, float]) -> None:
     """Freeze the sub-step count while fitting at 1.5x the current rate (keeps residuals smooth)."""
     model.substep_rate_ref = 0.0
     trial = model.with_values({**model.values, **values})
@@ -117,14 +119,14 @@ def _fit_level(name: str, tests: list[PreparedTest], scales: Scales, fixed: dict
     if de:
         coarse = Problem(model, build_windows(tests, points_per_cycle=max(40, points_per_cycle // 3),
                                               eval_cycles=1))
-        _set_substep_reference(model, model.values)
+        set_substep_reference(model, model.values)
         z0 = coarse.unit_of(model.values)
         candidates.append(coarse.values(_global_search(coarse, seed, popsize, maxiter, z0)))
     problem = Problem(model, build_windows(tests, points_per_cycle=points_per_cycle))
     best: tuple[dict[str, float], float] | None = None
     for start in candidates:
-        _set_substep_reference(model, start)
-        z, cost = _least_squares(problem, problem.unit_of(start), max_nfev=60)
+        set_substep_reference(model, start)
+        z, cost = local_fit(problem, problem.unit_of(start), max_nfev=60)
         if best is None or cost < best[1]:
             best = (problem.values(z), cost)
     assert best is not None
@@ -190,12 +192,12 @@ def _fit(model_name: str, tests: list[PreparedTest], seed: int, dependence: dict
     model = DamperModel.create(model_name, scales, levels, dependence=dependence, fixed=fixed,
                                input_lag_s=input_lag_s)
     problem = Problem(model, build_windows(tests, points_per_cycle=points_per_cycle))
-    start = _global_start(model, per_level)
-    _set_substep_reference(model, start)
-    z, cost = _least_squares(problem, problem.unit_of(start))
+    start = global_start(model, per_level)
+    set_substep_reference(model, start)
+    z, cost = local_fit(problem, problem.unit_of(start))
     values = problem.values(z)
-    _set_substep_reference(model, values)
-    z, cost = _least_squares(problem, z, max_nfev=30)
+    set_substep_reference(model, values)
+    z, cost = local_fit(problem, z, max_nfev=30)
     model.values = problem.values(z)
     result = summarise(problem, z, seed, time.perf_counter() - started)
     result.per_level = {u: dict(v) for u, v in per_level.items()}
@@ -205,7 +207,9 @@ def _fit(model_name: str, tests: list[PreparedTest], seed: int, dependence: dict
     return result
 
 
-def _global_start(model: DamperModel, per_level: dict[float, dict[str, float]]) -> dict[str, float]:
+def global_start(model: DamperModel, per_level: dict[float, dict[str, float]]) -> dict[str, float]:
+    """Start values of the input-dependent fit from the per-level fits: the median of a constant
+    parameter, the per-level series interpolated (piecewise) or polynomial-fitted at each knot."""
     start: dict[str, float] = {}
     levels = sorted(per_level)
     for p in model.free_params():

@@ -82,7 +82,7 @@ def quantisation_step(values: np.ndarray) -> float:
     return float(spacing.min()) if spacing.size else 0.0
 
 
-def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+def true_runs(mask: np.ndarray) -> list[tuple[int, int]]:
     """[start, stop) of every run of True in ``mask``."""
     edges = np.flatnonzero(np.diff(np.concatenate(([0], mask.astype(np.int8), [0]))))
     return list(zip(edges[0::2].tolist(), edges[1::2].tolist(), strict=True))
@@ -104,7 +104,7 @@ def clipped_extreme(time_s: np.ndarray, values: np.ndarray, sign: float = 1.0) -
     y = sign * np.asarray(values, float)
     t = np.asarray(time_s, float)
     top = float(y.max())
-    runs = [(a, b) for a, b in _runs(y == top) if b - a >= CLIP_RUN and a > 0 and b < len(y)]
+    runs = [(a, b) for a, b in true_runs(y == top) if b - a >= CLIP_RUN and a > 0 and b < len(y)]
     if not runs:
         return None
     q = quantisation_step(y)

@@ -132,6 +132,11 @@ class ClosureKeyedCache(FunctionCache):
         return (*super()._index_key(sig, codegen), self._closure_digest)
 
 
+def uses_policy(dispatcher: Any) -> bool:
+    """Whether a compiled function caches under this policy."""
+    return isinstance(getattr(dispatcher, "_cache", None), ClosureKeyedCache)
+
+
 def cached_njit(func: Callable | None = None, /, **options: Any) -> Any:
     """``numba.njit(cache=True, **options)`` under the project's cache policy (see the module doc).
 

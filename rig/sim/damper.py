@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pzdrig.numba_cache import cached_njit
-from rig.sim.piezo import PiezoParams, initial_piezo_state, piezo_step
+from rig.sim.piezo import PiezoParams, initial_piezo_state, piezo_step, walk_voltage
 
 P_ATM_PA = 101_325.0
 
@@ -308,7 +308,7 @@ def steady_cycle(
     pz = pparams.as_array()
     ds = initial_damper_state(dparams, temperature_c)
     pzs = initial_piezo_state(0.0, pparams)
-    _walk_voltage(pzs, pz, (*voltage_path_v, voltage_v))
+    walk_voltage(pzs, pz, (*voltage_path_v, voltage_v))
     omega = 2 * math.pi * frequency_hz
     dt = 1.0 / (frequency_hz * steps_per_cycle)
     out = np.empty((steps_per_cycle, 4))
@@ -327,18 +327,6 @@ def steady_cycle(
     )
     c_eq = energy / (math.pi * omega * amplitude_m**2)
     return CycleResult(c_eq, energy, out[:, 0].copy(), out[:, 1].copy(), out[:, 2].copy(), out[:, 3].copy())
-
-
-def _walk_voltage(pzs: np.ndarray, pz: np.ndarray, path: tuple[float, ...]) -> None:
-    """Drive the stack quasi-statically along the voltage path (0.05 V steps, settled)."""
-    v_now = float(pzs[2])
-    for target in path:
-        n = max(1, int(abs(target - v_now) / 0.05))
-        for v in np.linspace(v_now, target, n + 1)[1:]:
-            piezo_step(pzs, pz, float(v), 1.0)
-        v_now = float(target)
-    for _ in range(50):  # settle the lag
-        piezo_step(pzs, pz, v_now, 1.0)
 
 
 def equivalent_damping_true(

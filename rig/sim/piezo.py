@@ -65,3 +65,16 @@ def piezo_step(st, pz, voltage_v, dt):
     a = dt / pz[PZ_TAU]
     st[PZS_S] += (s_static - st[PZS_S]) * a / (1.0 + a)  # implicit Euler on the lag
     return st[PZS_S]
+
+
+def walk_voltage(pzs: np.ndarray, pz: np.ndarray, path: tuple[float, ...]) -> None:
+    """Drive the stack state ``pzs`` quasi-statically along the voltage path (V; 0.05 V steps, then
+    settled), so its hysteresis holds the path's turning points."""
+    v_now = float(pzs[PZS_V_PREV])
+    for target in path:
+        n = max(1, int(abs(target - v_now) / 0.05))
+        for v in np.linspace(v_now, target, n + 1)[1:]:
+            piezo_step(pzs, pz, float(v), 1.0)
+        v_now = float(target)
+    for _ in range(50):  # settle the lag
+        piezo_step(pzs, pz, v_now, 1.0)

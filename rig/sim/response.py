@@ -14,8 +14,8 @@ import numpy as np
 
 from pzdrig.numba_cache import cached_njit
 from rig.sim.amplifier_model import AMS_V, N_AMP_STATE, AmplifierParams, amplifier_step
-from rig.sim.damper import DamperParams, _walk_voltage, damper_step, initial_damper_state
-from rig.sim.piezo import PZS_S, PiezoParams, initial_piezo_state, piezo_step
+from rig.sim.damper import DamperParams, damper_step, initial_damper_state
+from rig.sim.piezo import PZS_S, PiezoParams, initial_piezo_state, piezo_step, walk_voltage
 
 
 @cached_njit
@@ -54,7 +54,7 @@ def force_response_true(time_s: np.ndarray, displacement_m: np.ndarray, velocity
         raise ValueError("voltage_command_v outside -20..150 V")
     dparams, pparams, aparams = damper or DamperParams(), piezo or PiezoParams(), amplifier or AmplifierParams()
     pzs = initial_piezo_state(0.0, pparams)
-    _walk_voltage(pzs, pparams.as_array(), (*voltage_history_v, float(command[0])))
+    walk_voltage(pzs, pparams.as_array(), (*voltage_history_v, float(command[0])))
     ams = np.zeros(N_AMP_STATE)
     ams[AMS_V] = command[0]
     out = np.empty(len(command))

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from identify.dataset import TestRecord, load_manifest, load_sources
-from identify.quality import CLIP_RUN, _runs, check_raw_record, clipped_extreme, quantisation_step
+from identify.quality import CLIP_RUN, check_raw_record, clipped_extreme, quantisation_step, true_runs
 
 SIM_RUN = Path(__file__).resolve().parents[2] / "sample_logs" / "characterisation-sim"
 RATE_HZ = 1000.0
@@ -50,7 +50,7 @@ def test_clean_quantised_sine_gives_no_clipping_warning(amplitude_mm, frequency_
 def test_clean_22mm_1hz_sine_sits_at_its_maximum_longer_than_clip_run_yet_does_not_warn():
     record = _record(0.022, 1.0)
     x = record.displacement_m
-    longest = max(b - a for a, b in _runs(x == x.max()))
+    longest = max(b - a for a, b in true_runs(x == x.max()))
     assert longest >= CLIP_RUN  # the old fixed-run rule warned here
     assert _clip_warnings(record) == []
 
@@ -74,7 +74,7 @@ def test_long_plateau_of_a_coarsely_quantised_smooth_peak_is_not_clipping_but_a_
     t = np.arange(20000) / RATE_HZ
     x = 0.022 * np.sin(2 * np.pi * 0.1 * t)
     smooth = _quantise(x, 1e-4)
-    assert max(b - a for a, b in _runs(smooth == smooth.max())) > 200
+    assert max(b - a for a, b in true_runs(smooth == smooth.max())) > 200
     assert clipped_extreme(t, smooth, 1.0) is None
     assert clipped_extreme(t, smooth, -1.0) is None
     cut = _quantise(np.minimum(x, 0.022 - 6e-4), 1e-4)  # 6 steps below the peak

@@ -72,7 +72,7 @@ def _prepared(model: DamperModel, seed: int, scenario: str):
             for n, t, x, v, f, u, a, fr in synthetic_tests(model, CONDITIONS, seed=seed, **NOISE[scenario])]
 
 
-def _true_model(name: str) -> DamperModel:
+def true_model(name: str) -> DamperModel:
     """The model with TRUE's values; a free parameter TRUE does not list keeps its default value."""
     dependence, true = TRUE[name]
     model = DamperModel.create(name, SCALES, [0.0, 1.0], dependence=dependence)
@@ -81,7 +81,7 @@ def _true_model(name: str) -> DamperModel:
 
 
 def _true_values(name: str) -> dict[str, float]:
-    return dict(_true_model(name).values)
+    return dict(true_model(name).values)
 
 
 @cache
@@ -90,7 +90,7 @@ def _fit(name: str, seed: int, scenario: str = "realistic") -> tuple[FitResult, 
     scale on which the 95 % intervals are built; log for scale parameters) and the number of tests."""
     dependence, _listed = TRUE[name]
     true = _true_values(name)
-    tests = _prepared(_true_model(name), seed, scenario)
+    tests = _prepared(true_model(name), seed, scenario)
     result = fit(name, tests, dependence=dependence, **FIT_KWARGS)
     est = {e.name: e for e in result.estimates}
     z_scores = {}
@@ -198,7 +198,7 @@ def test_spencer_noise_free_fit_recovers_f0():
     windows started one cycle before the scored ones with y = x, f0 absorbed k0 (y - y_true) and was
     0.7 se off; the windows now simulate from the record's first sample (identify.problem)."""
     dependence, true = TRUE["spencer"]
-    model = _true_model("spencer")
+    model = true_model("spencer")
     clean = fit("spencer", _prepared(model, 0, "white_clean"), dependence=dependence, **FIT_KWARGS)
     noisy, _z, _n = _fit("spencer", SEEDS[0], "white")
     f0 = next(e for e in clean.estimates if e.name == "f0").value

@@ -23,6 +23,7 @@ from service.api import (
     routes_uploads,
 )
 from service.api.audit import AuditMiddleware
+from service.api.links import serve_links
 from service.api.sign_in_limit import SignInLimiter
 from service.runtime import Service
 
@@ -65,6 +66,7 @@ def create_app(service: Service, manage_lifecycle: bool = True) -> FastAPI:
 
     for module in (routes_runs, routes_rig, routes_catalog, routes_tokens, routes_events, routes_uploads, routes_jobs):
         app.include_router(module.router, prefix=API_PREFIX)
+    serve_links(app)  # OpenAPI links: which response's id feeds which operation
 
     @app.get("/", include_in_schema=False)
     def index() -> FileResponse:

@@ -6,12 +6,19 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from service.api.params import (
+    DAMPER_ID_MAX_LENGTH,
+    DAMPER_ID_PATTERN,
+    JOB_ID_LENGTH,
+    JOB_ID_PATTERN,
+    SQLITE_INTEGER_MAX,
+)
 from service.sequences import Sequence
 
 
 class DamperIn(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    id: str = Field(min_length=1, max_length=100, pattern=r"^[A-Za-z0-9_.-]+$")
+    id: str = Field(min_length=1, max_length=DAMPER_ID_MAX_LENGTH, pattern=DAMPER_ID_PATTERN)
     name: str = Field(min_length=1, max_length=200)
     note: str = Field("", max_length=10000)
 
@@ -26,7 +33,7 @@ class RunRequest(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
     sequence: Sequence | None = None
-    sequence_id: int | None = Field(None, ge=1)
+    sequence_id: int | None = Field(None, ge=1, le=SQLITE_INTEGER_MAX)
 
     @model_validator(mode="after")
     def _one_of(self) -> RunRequest:
@@ -70,13 +77,13 @@ class IdentificationIn(BaseModel):
                                            "(Settings.import_dir): manifests, folders with manifest.toml, "
                                            "run directories")
     model: str = Field("auto", min_length=1, max_length=50)
-    damper_id: str | None = Field(None, max_length=100)
+    damper_id: str | None = Field(None, min_length=1, max_length=DAMPER_ID_MAX_LENGTH, pattern=DAMPER_ID_PATTERN)
     seed: int = Field(0, ge=0, le=2**31 - 1)
 
 
 class ValidationIn(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    identification_id: str = Field(min_length=1, max_length=100)
+    identification_id: str = Field(min_length=JOB_ID_LENGTH, max_length=JOB_ID_LENGTH, pattern=JOB_ID_PATTERN)
     scenario: str = Field("seed-fig6", min_length=1, max_length=100)
 
 

@@ -12,6 +12,7 @@ from fastapi import APIRouter, Body, Depends, HTTPException, Query, Request
 from service.api import auth
 from service.api.errors import SequenceLimitErrors
 from service.api.models import DamperIn, SequenceIn, UserIn
+from service.api.params import DamperId, SequenceId, TemplateName
 from service.sequences import TEMPLATES, Sequence
 
 router = APIRouter()
@@ -34,7 +35,7 @@ def add_damper(body: DamperIn, request: Request, _: auth.Principal = Depends(aut
 
 
 @router.get("/dampers/{damper_id}", tags=["dampers"])
-def get_damper(damper_id: str, request: Request, _: auth.Principal = Depends(auth.viewer)) -> dict[str, Any]:
+def get_damper(damper_id: DamperId, request: Request, _: auth.Principal = Depends(auth.viewer)) -> dict[str, Any]:
     db = request.app.state.service.db
     row = db.query_one("SELECT * FROM dampers WHERE id = ?", (damper_id,))
     if row is None:
@@ -52,12 +53,10 @@ def list_templates(_: auth.Principal = Depends(auth.viewer)) -> dict[str, Any]:
 
 
 @router.post("/sequences/templates/{name}", tags=["sequences"])
-def build_template(name: str, request: Request, parameters: dict[str, Any] = Body(default_factory=dict),
+def build_template(name: TemplateName, request: Request, parameters: dict[str, Any] = Body(default_factory=dict),
                    _: auth.Principal = Depends(auth.viewer)) -> dict[str, Any]:
     """Build a sequence from a template; the result is checked against the rig's limits."""
-    template = TEMPLATES.get(name)
-    if template is None:
-        raise HTTPException(404, f"template '{name}' not found (have: {', '.join(TEMPLATES)})")
+    template = TEMPLATES[name]  # TemplateName: an unknown name is a 422 naming it
     from fastapi.exceptions import RequestValidationError
     from pydantic import ValidationError
 
@@ -90,7 +89,8 @@ def add_sequence(body: SequenceIn, request: Request, principal: auth.Principal =
 
 
 @router.get("/sequences/{sequence_id}", tags=["sequences"])
-def get_sequence(sequence_id: int, request: Request, _: auth.Principal = Depends(auth.viewer)) -> dict[str, Any]:
+def get_sequence(sequence_id: SequenceId, request: Request,
+                 _: auth.Principal = Depends(auth.viewer)) -> dict[str, Any]:
     row = request.app.state.service.db.query_one("SELECT * FROM sequences WHERE id = ?", (sequence_id,))
     if row is None:
         raise HTTPException(404, f"sequence {sequence_id} not found")

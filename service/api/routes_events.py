@@ -8,6 +8,7 @@ from fastapi import APIRouter, Depends, HTTPException, Query, Request
 from fastapi.responses import StreamingResponse
 
 from service.api import auth
+from service.api.params import RunId
 
 router = APIRouter(tags=["events"])
 KEEPALIVE_S = 10.0
@@ -60,7 +61,7 @@ async def all_events(request: Request, max_seconds: float | None = Query(None, g
 
 
 @router.get("/runs/{run_id}/events", response_class=StreamingResponse)
-async def run_events(run_id: str, request: Request, max_seconds: float | None = Query(None, gt=0, le=86400),
+async def run_events(run_id: RunId, request: Request, max_seconds: float | None = Query(None, gt=0, le=86400),
                      principal: auth.Principal = Depends(auth.viewer)) -> StreamingResponse:
     """Live events of one run (text/event-stream)."""
     if request.app.state.service.db.get_run(run_id) is None:

@@ -18,6 +18,7 @@ from fastapi.responses import Response
 from service.api import auth
 from service.api.job_sources import public_error, source_paths
 from service.api.models import IdentificationIn, ValidationIn
+from service.api.params import DamperId, JobId, PlotName
 from service.engine.engine import jsonable
 from service.runtime import new_run_id
 from service.storage.run_store import write_json_atomic
@@ -114,7 +115,8 @@ def list_identifications(request: Request, _: auth.Principal = Depends(auth.view
 
 
 @router.get("/identifications/{job_id}")
-def get_identification(job_id: str, request: Request, _: auth.Principal = Depends(auth.viewer)) -> dict[str, Any]:
+def get_identification(job_id: JobId, request: Request,
+                       _: auth.Principal = Depends(auth.viewer)) -> dict[str, Any]:
     row = request.app.state.service.db.query_one("SELECT * FROM identifications WHERE id = ?", (job_id,))
     if row is None:
         raise HTTPException(404, f"identification '{job_id}' not found")
@@ -122,7 +124,7 @@ def get_identification(job_id: str, request: Request, _: auth.Principal = Depend
 
 
 @router.get("/identifications/{job_id}/plots/{name}", response_class=Response)
-def identification_plot(job_id: str, name: str, request: Request,
+def identification_plot(job_id: JobId, name: PlotName, request: Request,
                         _: auth.Principal = Depends(auth.viewer)) -> Response:
     path = job_dir(request, job_id) / name
     if "/" in name or ".." in name or not path.is_file():
@@ -131,7 +133,7 @@ def identification_plot(job_id: str, name: str, request: Request,
 
 
 @router.post("/identifications/{job_id}/accept")
-def accept_identification(job_id: str, request: Request,
+def accept_identification(job_id: JobId, request: Request,
                           principal: auth.Principal = Depends(auth.engineer)) -> dict[str, Any]:
     """Accept a completed identification: its controller export becomes the damper's
     ``controller-params`` (the latest acceptance wins; accepting an older job again rolls back to it).
@@ -158,7 +160,8 @@ def accept_identification(job_id: str, request: Request,
 
 
 @router.get("/dampers/{damper_id}/controller-params", tags=["dampers"])
-def controller_params(damper_id: str, request: Request, _: auth.Principal = Depends(auth.viewer)) -> dict[str, Any]:
+def controller_params(damper_id: DamperId, request: Request,
+                      _: auth.Principal = Depends(auth.viewer)) -> dict[str, Any]:
     """The controller export of the damper's latest *accepted* identification
     (``POST /identifications/{job_id}/accept``); 404 while none is accepted."""
     db = request.app.state.service.db

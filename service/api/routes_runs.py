@@ -15,6 +15,7 @@ from service import exports, plots
 from service.api import auth
 from service.api.errors import SequenceLimitErrors
 from service.api.models import AbortRequest, RunRequest
+from service.api.params import LoopKind, RunId, StepFilter
 from service.runtime import Service, new_run_id
 from service.sequences import Sequence
 from service.storage.run_store import read_run_json, run_dir
@@ -79,7 +80,7 @@ def list_runs(request: Request, limit: int = Query(100, ge=1, le=1000),
 
 
 @router.get("/runs/{run_id}")
-def get_run(run_id: str, request: Request, _: auth.Principal = Depends(auth.viewer)) -> dict[str, Any]:
+def get_run(run_id: RunId, request: Request, _: auth.Principal = Depends(auth.viewer)) -> dict[str, Any]:
     """State, current step and progress (0..1) of a run."""
     return run_view(service_of(request), run_id)
 
@@ -94,30 +95,30 @@ def _action(request: Request, run_id: str, action: str, **kwargs: Any) -> dict[s
 
 
 @router.post("/runs/{run_id}/pause", status_code=202)
-def pause_run(run_id: str, request: Request, _: auth.Principal = Depends(auth.operator)) -> dict[str, Any]:
+def pause_run(run_id: RunId, request: Request, _: auth.Principal = Depends(auth.operator)) -> dict[str, Any]:
     """Pause at the next step boundary."""
     return _action(request, run_id, "pause")
 
 
 @router.post("/runs/{run_id}/hold", status_code=202)
-def hold_run(run_id: str, request: Request, _: auth.Principal = Depends(auth.operator)) -> dict[str, Any]:
+def hold_run(run_id: RunId, request: Request, _: auth.Principal = Depends(auth.operator)) -> dict[str, Any]:
     """Hold the actuator now; the interrupted step is discarded and repeated on resume."""
     return _action(request, run_id, "hold")
 
 
 @router.post("/runs/{run_id}/resume", status_code=202)
-def resume_run(run_id: str, request: Request, _: auth.Principal = Depends(auth.operator)) -> dict[str, Any]:
+def resume_run(run_id: RunId, request: Request, _: auth.Principal = Depends(auth.operator)) -> dict[str, Any]:
     return _action(request, run_id, "resume")
 
 
 @router.post("/runs/{run_id}/abort", status_code=202)
-def abort_run(run_id: str, request: Request, body: AbortRequest | None = None,
+def abort_run(run_id: RunId, request: Request, body: AbortRequest | None = None,
               _: auth.Principal = Depends(auth.operator)) -> dict[str, Any]:
     return _action(request, run_id, "abort", reason=(body or AbortRequest()).reason)
 
 
 @router.get("/runs/{run_id}/documents")
-def run_documents(run_id: str, request: Request, _: auth.Principal = Depends(auth.viewer)) -> dict[str, Any]:
+def run_documents(run_id: RunId, request: Request, _: auth.Principal = Depends(auth.viewer)) -> dict[str, Any]:
     """The run's bluesky-style documents (run.json)."""
     directory = existing_run_dir(service_of(request), run_id)
     try:
@@ -127,27 +128,27 @@ def run_documents(run_id: str, request: Request, _: auth.Principal = Depends(aut
 
 
 @router.get("/runs/{run_id}/summary")
-def run_summary(run_id: str, request: Request, _: auth.Principal = Depends(auth.viewer)) -> list[dict[str, Any]]:
+def run_summary(run_id: RunId, request: Request, _: auth.Principal = Depends(auth.viewer)) -> list[dict[str, Any]]:
     """Per step: samples, mean voltage, dissipated energy (J), peaks."""
     return exports.loop_summary(exports.export_table(existing_run_dir(service_of(request), run_id)))
 
 
 @router.get("/runs/{run_id}/data.csv", response_class=StreamingResponse)
-def export_csv(run_id: str, request: Request, _: auth.Principal = Depends(auth.viewer)) -> StreamingResponse:
+def export_csv(run_id: RunId, request: Request, _: auth.Principal = Depends(auth.viewer)) -> StreamingResponse:
     directory = existing_run_dir(service_of(request), run_id)
     return StreamingResponse(exports.iter_csv(directory), media_type="text/csv",
                              headers={"Content-Disposition": f'attachment; filename="{run_id}.csv"'})
 
 
 @router.get("/runs/{run_id}/data.parquet", response_class=Response)
-def export_parquet(run_id: str, request: Request, _: auth.Principal = Depends(auth.viewer)) -> Response:
+def export_parquet(run_id: RunId, request: Request, _: auth.Principal = Depends(auth.viewer)) -> Response:
     directory = existing_run_dir(service_of(request), run_id)
     return Response(exports.parquet_bytes(directory), media_type="application/vnd.apache.parquet",
                     headers={"Content-Disposition": f'attachment; filename="{run_id}.parquet"'})
 
 
 @router.get("/runs/{run_id}/data.mf4", response_class=FileResponse)
-def export_mf4(run_id: str, request: Request, _: auth.Principal = Depends(auth.viewer)) -> FileResponse:
+def export_mf4(run_id: RunId, request: Request, _: auth.Principal = Depends(auth.viewer)) -> FileResponse:
     directory = existing_run_dir(service_of(request), run_id)
     handle = tempfile.NamedTemporaryFile(suffix=".mf4", delete=False)
     handle.close()
@@ -157,8 +158,8 @@ def export_mf4(run_id: str, request: Request, _: auth.Principal = Depends(auth.v
 
 
 @router.get("/runs/{run_id}/plots/loops.png", response_class=Response)
-def loop_plot(run_id: str, request: Request, kind: str = Query("both", pattern="^(fx|fv|both)$"),
-              step: list[int] | None = Query(None), _: auth.Principal = Depends(auth.viewer)) -> Response:
+def loop_plot(run_id: RunId, request: Request, kind: LoopKind = "both",
+              step: StepFilter = None, _: auth.Principal = Depends(auth.viewer)) -> Response:
     """F-x and/or F-v loops, one curve per step/voltage (PNG)."""
     service = service_of(request)
     directory = existing_run_dir(service, run_id)
@@ -173,7 +174,7 @@ def loop_plot(run_id: str, request: Request, kind: str = Query("both", pattern="
 
 
 @router.post("/runs/{run_id}/replay", status_code=201)
-def replay(run_id: str, request: Request, principal: auth.Principal = Depends(auth.operator)) -> dict[str, Any]:
+def replay(run_id: RunId, request: Request, principal: auth.Principal = Depends(auth.operator)) -> dict[str, Any]:
     """Replay the run's recorded CAN log into a new capture (a new run id)."""
     from service.replay import replay_run
 

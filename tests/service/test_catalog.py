@@ -55,7 +55,8 @@ def test_temperature_window_waits_then_fails_with_reason(api) -> None:
     assert api.wait_state(run_id, TERMINAL, 20)["state"] == "completed"
 
 
-@pytest.mark.parametrize("path", ["/runs/no-such-run", "/sequences/12345", "/identifications/nope"])
+@pytest.mark.parametrize("path", ["/runs/20000101T000000-000000", "/sequences/12345",
+                                  "/identifications/ident-20000101T000000-000000"])
 def test_not_found_is_json(api, path: str) -> None:
     response = api.get(path)
     assert response.status_code == 404 and response.json()["error"] == "not_found"

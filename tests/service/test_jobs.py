@@ -124,9 +124,9 @@ def test_accept_refuses_jobs_that_are_not_completed(api) -> None:
     assert failed.status_code == 409 and "is failed" in failed.json()["detail"]
     # a job still running (its row as the job thread leaves it while it fits)
     api.service.db.execute("INSERT INTO identifications (id, damper_id, state, request, created_at) "
-                           "VALUES ('ident-still-running', 'pzd-accept-failed', 'running', '{}', 0)")
-    running = api.post("/identifications/ident-still-running/accept", role="admin")
+                           "VALUES ('ident-20000101T000000-00aaaa', 'pzd-accept-failed', 'running', '{}', 0)")
+    running = api.post("/identifications/ident-20000101T000000-00aaaa/accept", role="admin")
     assert running.status_code == 409 and "is running" in running.json()["detail"]
-    assert api.post("/identifications/no-such-job/accept", role="engineer").status_code == 404
+    assert api.post("/identifications/ident-20000101T000000-000000/accept", role="engineer").status_code == 404
     assert api.get("/dampers/pzd-accept-failed/controller-params").status_code == 404
-    assert api.get("/identifications/ident-still-running").json()["accepted_by"] is None
+    assert api.get("/identifications/ident-20000101T000000-00aaaa").json()["accepted_by"] is None

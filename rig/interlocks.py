@@ -29,6 +29,7 @@ from collections.abc import Callable
 from enum import IntEnum
 
 from rig.config import RigLimits
+from rig.protocol.enums import RIG_FAULT_NAMES, FaultAction, RigState
 from rig.records import Fault, FaultCode
 
 HOST, RIG = "host", "rig"
@@ -68,10 +69,7 @@ REACTIONS: dict[str, Reaction] = {
 TripCallback = Callable[[Fault, Reaction, "float | None"], None]
 """``trip(fault, reaction, sample_host_time_s)``: put the rig in its safe state; must not raise."""
 
-_RUNNING_STATES = frozenset({"RUNNING", "RAMPING"})
-RIG_FAULT_BITS = {1: "HEARTBEAT_LOST", 2: "STROKE_LIMIT", 3: "FORCE_LIMIT", 4: "VELOCITY_LIMIT",
-                  5: "TEMPERATURE_LIMIT", 6: "SUPPLY_PRESSURE_LOST", 7: "ESTOP", 8: "SERVO_ERROR",
-                  9: "COMMAND_INVALID"}
+_RUNNING_STATES = frozenset({RigState.RUNNING.name, RigState.RAMPING.name})
 
 
 class Interlocks:
@@ -211,7 +209,7 @@ class Interlocks:
                         f"{limits.supply_pressure_min_pa / 1e5:.1f} bar while {state}", supply_pressure_pa)
         new_bits = fault_bits & ~self._seen_rig_bits
         self._seen_rig_bits = fault_bits  # cleared bits (after a rig reset) may trip again later
-        for bit, name in RIG_FAULT_BITS.items():
+        for bit, name in RIG_FAULT_NAMES.items():
             if new_bits & (1 << bit):
                 self.report(name, f"rig reports fault {name} in RIG_STATUS fault_bits 0x{fault_bits:04X} "
                             f"(rig state {state})", float(fault_bits), source=RIG, reaction=Reaction.HOLD)
@@ -220,7 +218,7 @@ class Interlocks:
         """A FAULT frame: the rig has acted (``action``); the host zeroes the amplifier, and holds if
         the rig took no action itself."""
         self._seen_rig_bits |= fault_bits
-        reaction = Reaction.HOLD if action == "NONE" else Reaction.NONE
+        reaction = Reaction.HOLD if action == FaultAction.NONE.name else Reaction.NONE
         self.report(name, f"rig fault {name}: value {value:g} (wire units), rig action {action}, "
                     f"fault_bits 0x{fault_bits:04X}", value, source=RIG, reaction=reaction)
 

@@ -5,36 +5,22 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import StrEnum
 
+from rig.protocol.enums import RIG_FAULT_NAMES
 
-class FaultCode(StrEnum):
-    """Fault codes recorded by pzdrig. Rig-side codes mirror the DBC ``fault_code`` table."""
+UNKNOWN_RIG_STATE = "UNKNOWN"
+"""``RigStatus.state`` before the first RIG_STATUS frame."""
 
-    # host-side
-    STROKE_LIMIT = "STROKE_LIMIT"
-    FORCE_LIMIT = "FORCE_LIMIT"
-    VELOCITY_LIMIT = "VELOCITY_LIMIT"
-    TEMPERATURE_LIMIT = "TEMPERATURE_LIMIT"
-    VOLTAGE_LIMIT = "VOLTAGE_LIMIT"
-    SUPPLY_PRESSURE_LOW = "SUPPLY_PRESSURE_LOW"
-    COUNTER_GAP = "COUNTER_GAP"
-    COUNTER_DUPLICATE = "COUNTER_DUPLICATE"
-    STALE_FEEDBACK = "STALE_FEEDBACK"
-    FRAME_INVALID = "FRAME_INVALID"
-    SENSOR_SPIKE = "SENSOR_SPIKE"
-    SENSOR_FROZEN = "SENSOR_FROZEN"
-    BUS_ERROR = "BUS_ERROR"
-    READER_DEAD = "READER_DEAD"
-    HEARTBEAT_DEAD = "HEARTBEAT_DEAD"
-    AMPLIFIER_LOST = "AMPLIFIER_LOST"
-    AMPLIFIER_FAULT = "AMPLIFIER_FAULT"
-    LISTENER_ERROR = "LISTENER_ERROR"
-    ESTOP = "ESTOP"
-    # rig-side (DBC fault_code table) not listed above
-    HEARTBEAT_LOST = "HEARTBEAT_LOST"
-    SUPPLY_PRESSURE_LOST = "SUPPLY_PRESSURE_LOST"
-    SERVO_ERROR = "SERVO_ERROR"
-    COMMAND_INVALID = "COMMAND_INVALID"
-    UNKNOWN_RIG_FAULT = "UNKNOWN_RIG_FAULT"
+HOST_FAULT_CODES: tuple[str, ...] = (
+    "STROKE_LIMIT", "FORCE_LIMIT", "VELOCITY_LIMIT", "TEMPERATURE_LIMIT", "VOLTAGE_LIMIT", "SUPPLY_PRESSURE_LOW",
+    "COUNTER_GAP", "COUNTER_DUPLICATE", "STALE_FEEDBACK", "FRAME_INVALID", "SENSOR_SPIKE", "SENSOR_FROZEN",
+    "BUS_ERROR", "READER_DEAD", "HEARTBEAT_DEAD", "AMPLIFIER_LOST", "AMPLIFIER_FAULT", "LISTENER_ERROR", "ESTOP")
+"""Codes the host's own checks record (``rig/interlocks.py``); they are not on the wire."""
+
+FaultCode = StrEnum("FaultCode", {name: name for name in (
+    *HOST_FAULT_CODES, *(name for name in RIG_FAULT_NAMES.values() if name not in HOST_FAULT_CODES),
+    "UNKNOWN_RIG_FAULT")}, module=__name__)
+"""Every fault code pzdrig records: the host-side codes, then the rig-side ones from the DBC ``fault_code``
+table (``RigFaultCode``), then ``UNKNOWN_RIG_FAULT`` for a code the DBC does not list."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -63,7 +49,7 @@ class Fault:
 class RigStatus:
     """Latest RIG_STATUS frame, SI; ``age_s`` is the time since it arrived (inf if none yet)."""
 
-    state: str  # DISABLED, ENABLED_HOLD, RUNNING, RAMPING, FAULT, or UNKNOWN before the first frame
+    state: str  # a RigState label (DISABLED, ENABLED_HOLD, RUNNING, RAMPING, FAULT), or UNKNOWN_RIG_STATE
     cycles_done: int
     fault_bits: int
     supply_pressure_pa: float

@@ -16,14 +16,11 @@ import can
 from rig.link.can_link import CanLink
 from rig.protocol.codec import WIRE_UNIT_TO_SI, SampleDecoder
 from rig.protocol.dbc import ESTOP_MAGIC, HYDRAULICS_ENABLE_KEY
+from rig.protocol.enums import FaultAction, RigFaultCode, RigState, WaveformMode, label_of
 
-MODE_STOP, MODE_SINE, MODE_HOLD, MODE_RAMP_TO_NEUTRAL = 0, 1, 2, 3
+MODE_STOP, MODE_SINE, MODE_HOLD, MODE_RAMP_TO_NEUTRAL = (int(WaveformMode.STOP), int(WaveformMode.SINE),
+                                                         int(WaveformMode.HOLD), int(WaveformMode.RAMP_TO_NEUTRAL))
 ESTOP_SOURCE_HOST, ESTOP_SOURCE_INTERLOCK = 0, 1
-RIG_STATES = {0: "DISABLED", 1: "ENABLED_HOLD", 2: "RUNNING", 3: "RAMPING", 4: "FAULT"}
-RIG_FAULT_CODES = {1: "HEARTBEAT_LOST", 2: "STROKE_LIMIT", 3: "FORCE_LIMIT", 4: "VELOCITY_LIMIT",
-                   5: "TEMPERATURE_LIMIT", 6: "SUPPLY_PRESSURE_LOST", 7: "ESTOP", 8: "SERVO_ERROR",
-                   9: "COMMAND_INVALID"}
-FAULT_ACTIONS = {0: "NONE", 1: "HOLD", 2: "RAMP_TO_NEUTRAL", 3: "HYDRAULICS_OFF"}
 
 SampleHandler = Callable[[int, float, float, float, float], None]
 """``handler(counter, host_time_s, displacement_m, velocity_m_s, force_n)``"""
@@ -172,7 +169,7 @@ class HydraulicActuator:
             self._invalid(f"RIG_STATUS frame {bytes(message.data).hex()} undecodable: {exc}")
             return
         status = StatusFrame(
-            state=RIG_STATES.get(int(raw["rig_state"]), f"STATE_{int(raw['rig_state'])}"),
+            state=label_of(RigState, raw["rig_state"], "STATE_{value}"),
             cycles_done=int(raw["cycles_done"]),
             fault_bits=int(raw["fault_bits"]),
             supply_pressure_pa=float(raw["supply_pressure_bar"]) * WIRE_UNIT_TO_SI["bar"],
@@ -190,8 +187,8 @@ class HydraulicActuator:
             self._invalid(f"FAULT frame {bytes(message.data).hex()} undecodable: {exc}")
             return
         code = int(raw["fault_code"])
-        frame = RigFaultFrame(code=code, name=RIG_FAULT_CODES.get(code, "UNKNOWN_RIG_FAULT"),
-                              action=FAULT_ACTIONS.get(int(raw["fault_action"]), str(raw["fault_action"])),
+        frame = RigFaultFrame(code=code, name=label_of(RigFaultCode, code, "UNKNOWN_RIG_FAULT") if code else "UNKNOWN_RIG_FAULT",
+                              action=label_of(FaultAction, raw["fault_action"], "{value}"),
                               fault_bits=int(raw["fault_bits"]), value=float(raw["fault_value"]),
                               host_time_s=host_time_s)
         if self.on_rig_fault is not None:

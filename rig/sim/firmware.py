@@ -19,6 +19,7 @@ import can
 import numpy as np
 
 from rig.protocol.dbc import ESTOP_MAGIC, HYDRAULICS_ENABLE_KEY, load_database
+from rig.protocol.enums import FaultAction, RigFaultCode, RigState, WaveformMode
 from rig.sim.fastframe import FastFrameEncoder
 from rig.sim.faults import FaultInjector
 from rig.sim.plant import SR_F, SR_TEMP, SR_V, SR_X, Plant
@@ -26,12 +27,18 @@ from rig.sim.sensors import SensorModel
 
 log = logging.getLogger(__name__)
 
-# rig_state
-DISABLED, ENABLED_HOLD, RUNNING, RAMPING, FAULT = range(5)
-# fault codes (bit n of fault_bits) and actions
-HEARTBEAT_LOST, STROKE_LIMIT, FORCE_LIMIT, VELOCITY_LIMIT, TEMPERATURE_LIMIT = 1, 2, 3, 4, 5
-SUPPLY_PRESSURE_LOST, ESTOP, SERVO_ERROR, COMMAND_INVALID = 6, 7, 8, 9
-ACTION_NONE, ACTION_HOLD, ACTION_RAMP, ACTION_HYDRAULICS_OFF = range(4)
+# rig_state, fault codes (bit n of fault_bits), actions and waveform modes: plain ints of the DBC's VAL_ tables
+DISABLED, ENABLED_HOLD, RUNNING, RAMPING, FAULT = map(int, (
+    RigState.DISABLED, RigState.ENABLED_HOLD, RigState.RUNNING, RigState.RAMPING, RigState.FAULT))
+HEARTBEAT_LOST, STROKE_LIMIT, FORCE_LIMIT, VELOCITY_LIMIT, TEMPERATURE_LIMIT = map(int, (
+    RigFaultCode.HEARTBEAT_LOST, RigFaultCode.STROKE_LIMIT, RigFaultCode.FORCE_LIMIT, RigFaultCode.VELOCITY_LIMIT,
+    RigFaultCode.TEMPERATURE_LIMIT))
+SUPPLY_PRESSURE_LOST, ESTOP, SERVO_ERROR, COMMAND_INVALID = map(int, (
+    RigFaultCode.SUPPLY_PRESSURE_LOST, RigFaultCode.ESTOP, RigFaultCode.SERVO_ERROR, RigFaultCode.COMMAND_INVALID))
+ACTION_NONE, ACTION_HOLD, ACTION_RAMP, ACTION_HYDRAULICS_OFF = map(int, (
+    FaultAction.NONE, FaultAction.HOLD, FaultAction.RAMP_TO_NEUTRAL, FaultAction.HYDRAULICS_OFF))
+MODE_STOP, MODE_SINE, MODE_HOLD, MODE_RAMP_TO_NEUTRAL = map(int, (
+    WaveformMode.STOP, WaveformMode.SINE, WaveformMode.HOLD, WaveformMode.RAMP_TO_NEUTRAL))
 # CAN error frame classes (linux/can/error.h)
 CAN_ERR_CRTL, CAN_ERR_BUSOFF = 0x004, 0x040
 
@@ -395,17 +402,17 @@ class SimRigController:
         if self.state in (DISABLED, FAULT):
             self.trip(COMMAND_INVALID, ACTION_NONE, mode)
             return
-        if mode in (0, 2):  # stop / hold
+        if mode in (MODE_STOP, MODE_HOLD):
             with self.plant.lock:
                 self.plant.hold()
             self.state = ENABLED_HOLD
             return
-        if mode == 3:
+        if mode == MODE_RAMP_TO_NEUTRAL:
             with self.plant.lock:
                 self.plant.ramp_to(0.0, self.plant.params.actuator.neutral_ramp_velocity_m_s)
             self.state = RAMPING
             return
-        if mode != 1:
+        if mode != MODE_SINE:
             self.trip(COMMAND_INVALID, ACTION_NONE, mode)
             return
         amplitude = sig["amplitude_mm"] * 1e-3

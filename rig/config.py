@@ -89,3 +89,9 @@ class RigConfig(BaseModel):
     limits: RigLimits = Field(default_factory=RigLimits)
     sample_rate_hz: float = Field(1000.0, ge=1.0, le=5000.0, description="SAMPLE frame rate, Hz")
     heartbeat_period_s: float = Field(0.02, gt=0.0, le=0.05, description="HEARTBEAT period, s (rig trips after 0.1 s)")
+    heartbeat_process: bool | None = Field(
+        None, description="send HEARTBEAT from a child process that shares no GIL with the host; "
+                          "None = auto: on for socketcan, socketcand and kvaser (a second handle on the channel)")
+    heartbeat_host_timeout_s: float = Field(
+        0.25, ge=0.05, le=2.0, description="the heartbeat process stops beating when the host has not fed it "
+                                           "for this long, s (the rig trips 0.1 s later)")

@@ -1,8 +1,8 @@
 """The ``Rig`` facade: one object that connects to a rig (real or simulated) and keeps it safe.
 
 Threads: the CAN reader (decode + interlock checks + sample listeners), the CAN frame listeners,
-the CAN heartbeat/watchdog,
-a supervisor (staleness checks every 5 ms) and an amplifier worker (zeroing on a trip, status poll).
+the heartbeat (a child process of its own on buses that allow it, else the CanLink's thread),
+a supervisor (staleness checks and heartbeat feed every 5 ms) and an amplifier worker (zeroing on a trip, status poll).
 A trip sends the actuator command at once from the thread that detected it and hands the
 amplifier's 0 V to the worker, so the reader is never blocked on serial I/O.
 """
@@ -26,13 +26,15 @@ from rig.drivers.actuator import (
     StatusFrame,
 )
 from rig.drivers.amplifier import PiezoAmplifier
+from rig.drivers.heartbeat import HeartbeatProcess, ThreadHeartbeat, wants_process
 from rig.interlocks import Interlocks, Reaction
 from rig.link.can_link import HOST_FAULT, HOST_IDLE, HOST_RUNNING, CanLink
 from rig.link.errors import LinkError
 from rig.link.serial_link import SerialLink
 from rig.protocol.amplifier_lines import AmplifierCommandError
 from rig.protocol.dbc import dbc_sha256
-from rig.records import Fault, FaultCode, RigStatus, Sample
+from rig.protocol.enums import RigState
+from rig.records import UNKNOWN_RIG_STATE, Fault, FaultCode, RigStatus, Sample
 
 __all__ = ["Rig", "RigError", "RigFaulted", "Sample", "Fault", "RigStatus"]
 
@@ -56,6 +58,12 @@ class Rig:
         self._limits = config.limits
         self._link = CanLink(config.can.bus_kwargs(), heartbeat_period_s=config.heartbeat_period_s,
                              on_fault=self._on_link_fault)
+        if wants_process(config.can.interface, config.heartbeat_process):
+            self._heartbeat: HeartbeatProcess | ThreadHeartbeat = HeartbeatProcess(
+                config.can.bus_kwargs(), config.heartbeat_period_s, config.heartbeat_host_timeout_s,
+                on_fault=self._on_link_fault)
+        else:
+            self._heartbeat = ThreadHeartbeat(self._link)
         self._serial = SerialLink(config.amplifier_url, baudrate=config.amplifier_baudrate,
                                   timeout_s=config.amplifier_timeout_s, on_fault=self._on_link_fault)
         self.actuator = HydraulicActuator(self._link)
@@ -74,6 +82,7 @@ class Rig:
         self._amp_recovery = threading.RLock()  # a failed zero closes the port; reset_faults reopens it
         self._zeroing = False  # re-entry guard: a failing zero reports AMPLIFIER_LOST, which trips again
         self._workers_running = False
+        self._relinking = False
         self._threads: list[threading.Thread] = []
         self._voltage_setpoint_v = 0.0
         self._sample_rate_hz = config.sample_rate_hz
@@ -103,7 +112,7 @@ class Rig:
         try:
             self._link.open()
             self._link.host_state = HOST_IDLE
-            self._link.start_heartbeat()
+            self._heartbeat.start()
             deadline = time.monotonic() + status_timeout_s
             while self.actuator.latest_status is None:
                 if time.monotonic() > deadline:
@@ -117,6 +126,7 @@ class Rig:
                 raise RigError(f"amplifier on {self.config.amplifier_url} did not go to 0 V: {errors[0]}")
             self._send_limits()
         except (RigError, LinkError, AmplifierCommandError) as exc:
+            self._heartbeat.stop()
             self._link.close()
             self._serial.close()
             raise RigError(str(exc)) from exc
@@ -141,6 +151,7 @@ class Rig:
         for thread in self._threads:
             thread.join(timeout=2.0)
         self._threads = []
+        self._heartbeat.stop()
         self._link.close()
         self._serial.close()
 
@@ -227,7 +238,7 @@ class Rig:
     @property
     def heartbeat_max_interval_s(self) -> float:
         """Longest time between two heartbeat sends since connect, s (the rig trips at 0.1 s)."""
-        return self._link.heartbeat_max_interval_s
+        return self._heartbeat.max_interval_s
 
     @property
     def reader_cpu_time_s(self) -> float:
@@ -237,9 +248,11 @@ class Rig:
     def link_health(self) -> dict[str, Any]:
         """JSON-able CAN link diagnostics: thread liveness, heartbeat figure, frame counts."""
         link = self._link
-        return {"reader_alive": link.reader_alive, "heartbeat_alive": link.heartbeat_alive,
+        heartbeat = self._heartbeat
+        return {"reader_alive": link.reader_alive, "heartbeat_alive": heartbeat.alive,
+                "heartbeat_mode": heartbeat.mode, "heartbeat_pid": heartbeat.pid,
                 "heartbeat_period_s": link.heartbeat_period_s,
-                "heartbeat_max_interval_s": link.heartbeat_max_interval_s,
+                "heartbeat_max_interval_s": heartbeat.max_interval_s,
                 "frames_received": link.frames_received, "listener_frames_dropped": link.frames_dropped,
                 "channel_info": link.channel_info}
 
@@ -295,10 +308,15 @@ class Rig:
         """Clear latched faults on host, rig (hydraulics off: re-enable afterwards) and amplifier;
         restarts a dead reader/heartbeat and reopens a lost amplifier port. Waits for a RIG_STATUS
         confirming DISABLED, so rig faults reported before the reset are not re-latched after it."""
-        if not self._link.reader_alive or not self._link.heartbeat_alive:
-            self._link.close()
-            self._link.open()
-            self._link.start_heartbeat()
+        if not self._link.reader_alive or not self._heartbeat.alive:
+            self._relinking = True  # the supervisor must not report the heartbeat we are restarting
+            try:
+                self._heartbeat.stop()
+                self._link.close()
+                self._link.open()
+                self._heartbeat.start()
+            finally:
+                self._relinking = False
         with self._amp_recovery:
             self._amp_zero_request.clear()
             if not self._serial.is_open:
@@ -307,7 +325,7 @@ class Rig:
         deadline = disabled_at + confirm_timeout_s
         while True:  # fault frames sent before the disable arrive before this status (bus order)
             status = self.actuator.latest_status
-            if status is not None and status.host_time_s > disabled_at and status.state == "DISABLED":
+            if status is not None and status.host_time_s > disabled_at and status.state == RigState.DISABLED.name:
                 break
             if time.monotonic() > deadline:
                 raise RigError(f"reset_faults: the rig did not report DISABLED within {confirm_timeout_s} s "
@@ -321,7 +339,7 @@ class Rig:
     def status(self) -> RigStatus:
         frame = self.actuator.latest_status
         if frame is None:
-            return RigStatus("UNKNOWN", 0, 0, math.nan, math.nan, math.inf)
+            return RigStatus(UNKNOWN_RIG_STATE, 0, 0, math.nan, math.nan, math.inf)
         return RigStatus(frame.state, frame.cycles_done, frame.fault_bits, frame.supply_pressure_pa,
                          frame.damper_temperature_c, time.monotonic() - frame.host_time_s)
 
@@ -399,7 +417,7 @@ class Rig:
         """The rig controller reports FAULT (it stopped by itself) or DISABLED (servo valve closed):
         it refuses waveform commands there, so none is sent (ESTOP is always sent)."""
         status = self.actuator.latest_status
-        return status is not None and status.state in ("FAULT", "DISABLED")
+        return status is not None and status.state in (RigState.FAULT.name, RigState.DISABLED.name)
 
     def _trip(self, fault: Fault, reaction: Reaction, sample_time_s: float | None) -> None:
         sent: float | None = None
@@ -459,8 +477,10 @@ class Rig:
         while not self._closing.wait(0.005):
             try:
                 self.interlocks.check_timeouts()
-                if self._link.reader_alive and not self._link.heartbeat_alive:
-                    self.interlocks.report(FaultCode.HEARTBEAT_DEAD, "heartbeat thread is not running (supervisor)")
+                if self._link.reader_alive:  # no feed without a reader: the heartbeat process stops
+                    self._heartbeat.feed(self._link.host_state)
+                    if not self._heartbeat.alive and not self._relinking:
+                        self.interlocks.report(FaultCode.HEARTBEAT_DEAD, self._heartbeat.death_reason())
             except Exception as exc:  # noqa: BLE001 - never silent
                 self.interlocks.report(FaultCode.READER_DEAD, f"rig supervisor error: {type(exc).__name__}: {exc}")
 

@@ -9,9 +9,7 @@ next run once the disk has space again). Skips only where mounting a tmpfs is no
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import json
-import subprocess
 import threading
 import time
 from pathlib import Path
@@ -19,30 +17,12 @@ from pathlib import Path
 import can
 import numpy as np
 import pyarrow.parquet as pq
-import pytest
 
 from tests.service.conftest import ROLES, Api, short_sequence
+from tests.service.small_fs import grow_tmpfs, small_tmpfs
 
 SMALL_FS_SIZE = "1m"   # the run directories' filesystem: full within seconds at 2 kHz
 VOLTAGE_V = 100.0      # the stack is charged during the capture: 0 V afterwards is the safe state's doing
-
-
-@contextlib.contextmanager
-def small_tmpfs(directory: Path, size: str):
-    """Mount a tmpfs of ``size`` on ``directory``; always unmounted afterwards."""
-    directory.mkdir(parents=True, exist_ok=True)
-    mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(directory)],
-                             capture_output=True, text=True)
-    if mounted.returncode != 0:
-        pytest.skip(f"cannot mount a tmpfs here (needs root / CAP_SYS_ADMIN): {mounted.stderr.strip()}")
-    try:
-        yield directory
-    finally:
-        subprocess.run(["umount", "-l", str(directory)], check=False)
-
-
-def grow_tmpfs(directory: Path, size: str) -> None:
-    subprocess.run(["mount", "-o", f"remount,size={size}", str(directory)], check=True)
 
 
 class HubEvents:

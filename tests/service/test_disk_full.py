@@ -17,6 +17,7 @@ from pathlib import Path
 import can
 import numpy as np
 import pyarrow.parquet as pq
+import pytest
 
 from tests.service.conftest import ROLES, Api, short_sequence
 from tests.service.small_fs import grow_tmpfs, small_tmpfs
@@ -141,3 +142,34 @@ def _check_disk_full_run(api: Api, service, events: HubEvents, runs_dir: Path) -
     done = api.wait_state(next_id, {"completed", "aborted", "failed", "interrupted"}, timeout_s=60.0)
     assert done["state"] == "completed", done
     assert done["samples"] == 2 * 500 / 2.0 == pq.read_table(runs_dir / next_id / "samples").num_rows
+
+
+def test_database_on_the_full_disk_too_the_run_still_goes_safe_and_the_failure_is_logged(
+        tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    """The whole data dir (SQLite included) on the small filesystem: the DB cannot record the failure,
+    but the rig is put safe and the failure is in the service log."""
+    from fastapi.testclient import TestClient
+
+    from service.api.app import create_app
+    from service.runtime import Service
+    from service.settings import Settings
+
+    with small_tmpfs(tmp_path / "data", SMALL_FS_SIZE) as data_dir:
+        service = Service.build(Settings(data_dir=data_dir, sim=True, flush_period_s=0.25))
+        tokens = {role: service.db.add_user(f"user-{role}", role) for role in ROLES}
+        with TestClient(create_app(service)) as client:
+            api = Api(client, tokens, service)
+            sequence = short_sequence(steps=1, frequency_hz=2.0, cycles=240, sample_rate_hz=2000.0,
+                                      first_voltage_v=VOLTAGE_V)
+            run_id = api.post("/runs", json={"sequence": sequence}).json()["id"]
+            api.wait(lambda: service.engine.active_run_id == run_id, timeout_s=20.0, what="the run to start")
+            api.wait(lambda: service.engine.active_run_id is None, timeout_s=90.0, what="the run to end")
+            sim = service.sim
+            api.wait(lambda: abs(sim.truth()["amplifier_voltage_v"]) < 1.0, timeout_s=5.0, what="amplifier 0 V")
+            api.wait(lambda: sim.truth()["rig_state"] != 2 and abs(sim.truth()["velocity_m_s"]) < 0.005,
+                     timeout_s=5.0, what="actuator at rest")
+            assert service.engine.get(run_id).machine.state.value == "failed"
+            logged = "\n".join(record.getMessage() for record in caplog.records if record.levelname == "ERROR")
+            assert f"run {run_id} failed: disk full writing " in logged, logged
+            print(f"DB row: {service.db.get_run(run_id)['state']!r}; log:\n{logged[-600:]}")
+            assert api.get("/rig/status").status_code == 200

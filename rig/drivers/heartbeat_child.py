@@ -17,6 +17,10 @@ It stops sending, and exits, when
 - no feed arrived for ``host_timeout_s`` (the host is stalled or its supervisor is dead; exit 3).
 
 Either way the rig controller's watchdog trips 0.1 s after the last heartbeat.
+
+It only sends, so it asks for no traffic: on socketcand it stays in BCM mode (``SocketcandSender``;
+python-can's client always switches to raw mode, which would stream every 5 kHz frame to it), on
+other interfaces its receive filter accepts no frame.
 """
 
 from __future__ import annotations
@@ -24,11 +28,13 @@ from __future__ import annotations
 import json
 import os
 import select
+import socket
 import sys
 import time
 from typing import IO
 
 import can
+from can.interfaces.socketcand.socketcand import convert_can_message_to_ascii_message
 
 from rig.protocol.dbc import load_database
 
@@ -36,6 +42,51 @@ EXIT_HOST_STALLED = 3
 EXIT_BUS_FAILED = 4
 MAX_INTERVAL_REPORT_STEP_S = 0.001
 """A new longest interval is reported when it exceeds the last reported one by this much, s."""
+ACCEPT_NOTHING = [{"can_id": 0x1FFFFFFF, "can_mask": 0x1FFFFFFF, "extended": True}]
+"""A receive filter that passes only extended id 0x1FFFFFFF (no pzdrig frame)."""
+
+
+class SocketcandSender:
+    """A send-only socketcand client: ``< open channel >`` and then ``< send ... >`` in BCM mode, where
+    the server streams nothing to it (no subscriptions). Frames are formatted by python-can."""
+
+    def __init__(self, channel: str, host: str, port: int, connect_timeout_s: float = 10.0, **_: object) -> None:
+        self.channel_info = f"socketcand (send only) on {channel}@{host}:{port}"
+        self._sock = socket.create_connection((host, port), timeout=connect_timeout_s)
+        self._sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self._expect("< hi >")
+        self._sock.sendall(f"< open {channel} >".encode("ascii"))
+        self._expect("< ok >")
+
+    def _expect(self, reply: str) -> None:
+        received = b""
+        while not received.rstrip().endswith(b">"):
+            chunk = self._sock.recv(256)
+            if not chunk:
+                break
+            received += chunk
+        if received.decode("ascii", errors="replace").strip() != reply:
+            raise can.CanInitializationError(f"socketcand answered {received!r}, expected {reply!r}")
+
+    def send(self, message: can.Message, timeout: float | None = None) -> None:
+        try:
+            while select.select([self._sock], [], [], 0.0)[0]:  # discard what the server said (nothing
+                if not self._sock.recv(4096):                     # is expected in BCM mode)
+                    raise can.CanOperationError("socketcand server closed the connection")
+            self._sock.settimeout(timeout)
+            self._sock.sendall(convert_can_message_to_ascii_message(message).encode("ascii"))
+        except OSError as exc:
+            raise can.CanOperationError(f"socketcand connection failed: {exc}") from exc
+
+    def shutdown(self) -> None:
+        self._sock.close()
+
+
+def open_sender(bus_kwargs: dict) -> SocketcandSender | can.BusABC:
+    """A send-only handle on the configured bus (see the module docstring)."""
+    if bus_kwargs.get("interface") == "socketcand":
+        return SocketcandSender(**{k: v for k, v in bus_kwargs.items() if k != "interface"})
+    return can.Bus(**bus_kwargs, can_filters=ACCEPT_NOTHING)
 
 
 def _emit(out: IO[str], **fields: object) -> None:
@@ -49,7 +100,7 @@ def run(config: dict, feed_fd: int, out: IO[str]) -> int:
     host_timeout = float(config["host_timeout_s"])
     message = load_database().get_message_by_name("HEARTBEAT")
     try:
-        bus = can.Bus(**config["bus_kwargs"])
+        bus = open_sender(config["bus_kwargs"])
     except Exception as exc:  # noqa: BLE001 - reported to the host, which refuses to connect
         _emit(out, exit=f"cannot open CAN bus with {config['bus_kwargs']}: {type(exc).__name__}: {exc}")
         return EXIT_BUS_FAILED

@@ -1,8 +1,10 @@
 """A socketcand server (the ASCII protocol of linux-can/socketcand, raw mode) over a python-can bus.
 
 Every TCP client gets its own python-can bus on the bridged channel (like a socket on a real
-SocketCAN interface), so it sees every other node's frames, and its frames reach every other node.
-Protocol, as python-can's ``socketcand`` client speaks it:
+SocketCAN interface), so in raw mode it sees every other node's frames, and its frames reach every
+other node. A client that opens the bus and stays in socketcand's BCM mode (no ``rawmode``) receives
+nothing (no BCM subscriptions are implemented) but may ``send``: a send-only node such as the host's
+heartbeat process. Protocol, as python-can's ``socketcand`` client speaks it:
 
     server: < hi >            client: < open can0 >      server: < ok >
     client: < rawmode >       server: < ok >
@@ -53,6 +55,7 @@ class _Session:
         self.addr = addr
         self.bus: can.BusABC | None = None
         self.closed = threading.Event()
+        self.raw = threading.Event()
 
     def run(self) -> None:
         try:
@@ -85,16 +88,20 @@ class _Session:
             if len(words) < 2 or words[1] != self.server.channel_name:
                 self.sock.sendall(b"< error could not open bus >")
                 return
+            if self.bus is not None:
+                self.sock.sendall(b"< ok >")
+                return
             self.bus = can.Bus(
                 interface="virtual", channel=self.server.bus_channel, receive_own_messages=False
             )
             self.sock.sendall(b"< ok >")
+            threading.Thread(target=self._forward, name=f"socketcand-tx-{self.addr[1]}", daemon=True).start()
         elif verb == "rawmode":
             if self.bus is None:
                 self.sock.sendall(b"< error no bus open >")
                 return
             self.sock.sendall(b"< ok >")
-            threading.Thread(target=self._forward, name=f"socketcand-tx-{self.addr[1]}", daemon=True).start()
+            self.raw.set()
         elif verb == "send" and self.bus is not None:
             try:
                 msg = ascii_to_frame(command)
@@ -108,13 +115,20 @@ class _Session:
             self.sock.sendall(b"< echo >")
 
     def _forward(self) -> None:
-        time.sleep(HANDSHAKE_GAP_S)
+        """Drain the session's bus: frames are dropped until ``rawmode`` (BCM mode, no subscriptions),
+        then, after the handshake gap, sent to the client."""
         bus = self.bus
+        forwarding = False
         try:
             while not self.closed.is_set() and bus is not None:
                 msg = bus.recv(0.05)
                 if msg is None:
                     continue
+                if not forwarding:
+                    if not self.raw.is_set():
+                        continue
+                    time.sleep(HANDSHAKE_GAP_S)
+                    forwarding = True
                 chunk = frame_to_ascii(msg)
                 while len(chunk) < SEND_CHUNK_CHARS - 64 and (more := bus.recv(0.0)) is not None:
                     chunk += frame_to_ascii(more)

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import os
 import signal
+import socket
 import subprocess
 import sys
 import textwrap
@@ -174,3 +175,19 @@ def test_killed_heartbeat_process_is_a_fault_and_the_rig_goes_safe(standalone): 
     finally:
         rig.close()
     assert pid_gone(health["heartbeat_pid"])
+
+
+def test_sim_socketcand_streams_nothing_to_a_bcm_mode_client(standalone):  # noqa: F811
+    info, _ = standalone
+    cand = info["socketcand"]
+    with socket.create_connection((cand["host"], cand["port"]), timeout=5) as sock:
+        assert sock.recv(64) == b"< hi >"
+        sock.sendall(f"< open {cand['channel']} >".encode())
+        assert sock.recv(64) == b"< ok >"
+        sock.settimeout(0.5)  # RIG_STATUS runs at 20 Hz: a raw-mode client would have 10 frames by now
+        with pytest.raises(TimeoutError):
+            sock.recv(64)
+        sock.sendall(b"< rawmode >")
+        sock.settimeout(2.0)
+        assert sock.recv(64) == b"< ok >"
+        assert b"< frame " in sock.recv(4096)  # raw mode streams the bus

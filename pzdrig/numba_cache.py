@@ -9,12 +9,14 @@ read, which numba freezes into the code. An edit of any callee's file changes th
 caller misses its cache and recompiles once; an unchanged closure loads from the cache as before.
 
 Callees are found through the kernel's global names (``from m import f`` and ``m.f``, module
-attributes followed to any depth) and closure cells. A key that was superseded stays in the
-kernel's cache index until numba resets the index, which it does when the kernel's own file changes.
+attributes followed up to ``MAX_ATTRIBUTE_DEPTH`` levels) and closure cells; functions registered
+with ``numba.extending.overload`` are not followed (the project has none). A key that was superseded
+stays in the kernel's cache index until numba resets the index, which it does when the kernel's own
+file changes.
 
 This couples to two numba internals (numba has no public hook for a cache key): the dispatcher's
-``_cache`` attribute and ``FunctionCache._index_key``. If they change, ``cached_njit`` raises at
-import instead of silently running stale code.
+``_cache`` attribute and ``FunctionCache._index_key``. If they change, ``cached_njit`` raises (at
+import, or at the kernel's first call) instead of silently running stale code.
 """
 
 from __future__ import annotations

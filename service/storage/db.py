@@ -185,9 +185,11 @@ class Database:
         return cur.rowcount > 0
 
     def revoke_user_tokens(self, user_name: str, by: str | None = None) -> int:
-        """Revoke every active token of a user; the number revoked."""
+        """Revoke every active (not revoked, not expired) token of a user; the number revoked."""
+        now = time.time()
         cur = self.execute("UPDATE tokens SET revoked = 1, revoked_at = ?, revoked_by = ? WHERE revoked = 0 AND "
-                           "user_id = (SELECT id FROM users WHERE name = ?)", (time.time(), by, user_name))
+                           "(expires_at IS NULL OR expires_at > ?) AND user_id = (SELECT id FROM users WHERE name = ?)",
+                           (now, by, now, user_name))
         return cur.rowcount
 
     def users(self) -> list[dict[str, Any]]:

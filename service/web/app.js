@@ -18,6 +18,13 @@ async function api(method, path, body) {
   const text = await response.text();
   let data = null;
   try { data = text ? JSON.parse(text) : null; } catch (e) { data = text; }
+  if (response.status === 401 && token) {
+    // a refused token is forgotten at once: polling with it would count as failed sign-ins and get this
+    // computer rate-limited (429) for every token
+    token = "";
+    localStorage.removeItem("pzdrig-token");
+    $("whoami").textContent = "token refused: enter a valid one";
+  }
   if (!response.ok) {
     const detail = data && data.detail !== undefined ? data.detail : data;
     const message = Array.isArray(detail) ? detail.map((d) => d.message || JSON.stringify(d)).join("; ")

@@ -95,3 +95,6 @@ class RigConfig(BaseModel):
     heartbeat_host_timeout_s: float = Field(
         0.25, ge=0.05, le=2.0, description="the heartbeat process stops beating when the host has not fed it "
                                            "for this long, s (the rig trips 0.1 s later)")
+    heartbeat_rt_priority: int = Field(
+        10, ge=0, le=99, description="SCHED_FIFO priority of the heartbeat process (0 = normal scheduling; "
+                                     "needs CAP_SYS_NICE or ulimit -r, else it runs normally and says so)")

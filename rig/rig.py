@@ -61,7 +61,7 @@ class Rig:
         if wants_process(config.can.interface, config.heartbeat_process):
             self._heartbeat: HeartbeatProcess | ThreadHeartbeat = HeartbeatProcess(
                 config.can.bus_kwargs(), config.heartbeat_period_s, config.heartbeat_host_timeout_s,
-                on_fault=self._on_link_fault)
+                on_fault=self._on_link_fault, rt_priority=config.heartbeat_rt_priority)
         else:
             self._heartbeat = ThreadHeartbeat(self._link)
         self._serial = SerialLink(config.amplifier_url, baudrate=config.amplifier_baudrate,
@@ -251,6 +251,7 @@ class Rig:
         heartbeat = self._heartbeat
         return {"reader_alive": link.reader_alive, "heartbeat_alive": heartbeat.alive,
                 "heartbeat_mode": heartbeat.mode, "heartbeat_pid": heartbeat.pid,
+                "heartbeat_scheduling": heartbeat.scheduling,
                 "heartbeat_period_s": link.heartbeat_period_s,
                 "heartbeat_max_interval_s": heartbeat.max_interval_s,
                 "frames_received": link.frames_received, "listener_frames_dropped": link.frames_dropped,

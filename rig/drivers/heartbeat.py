@@ -10,7 +10,9 @@ Two senders with one interface (``start``, ``stop``, ``feed``, ``alive``, ``max_
   ``host_timeout_s`` (host stalled, supervisor dead) or the host process gone (pipe EOF), it stops
   beating, so the rig's watchdog still trips. A child that dies or stops by itself is fault
   ``HEARTBEAT_DEAD`` with its reason. Needs an interface that allows a second handle on the channel
-  (socketcan, socketcand, kvaser: ``PROCESS_INTERFACES``).
+  (socketcan, socketcand, kvaser: ``PROCESS_INTERFACES``). It asks for real-time scheduling
+  (``rt_priority``, see ``heartbeat_child``): under CPU load a normally scheduled process waits
+  for a CPU for longer than the watchdog allows.
 - ``ThreadHeartbeat``: the ``CanLink``'s own heartbeat thread (in-process buses such as ``virtual``).
 """
 
@@ -42,6 +44,7 @@ class ThreadHeartbeat:
     """The heartbeat thread inside ``CanLink`` (same GIL as the host); ``feed`` is not needed."""
 
     mode = "thread"
+    scheduling = "a thread of the host process"
 
     def __init__(self, link: CanLink) -> None:
         self._link = link
@@ -77,10 +80,13 @@ class HeartbeatProcess:
     mode = "process"
 
     def __init__(self, bus_kwargs: dict, period_s: float = 0.02, host_timeout_s: float = 0.25,
-                 on_fault: FaultCallback = ignore_fault) -> None:
+                 on_fault: FaultCallback = ignore_fault, rt_priority: int = 0) -> None:
         self.bus_kwargs = dict(bus_kwargs)
         self.period_s = period_s
         self.host_timeout_s = host_timeout_s
+        self.rt_priority = rt_priority
+        self.scheduling = "not started"
+        """The child's scheduling policy as it reported it, e.g. ``SCHED_FIFO 10``."""
         self.on_fault = on_fault
         self.max_interval_s = 0.0
         """Longest time between two heartbeat sends of the current child, s (reported by it)."""
@@ -101,7 +107,8 @@ class HeartbeatProcess:
         process = subprocess.Popen([sys.executable, "-m", "rig.drivers.heartbeat_child"], stdin=subprocess.PIPE,
                                    stdout=subprocess.PIPE, stderr=self._stderr, bufsize=0)
         self._process = process
-        config = {"bus_kwargs": self.bus_kwargs, "period_s": self.period_s, "host_timeout_s": self.host_timeout_s}
+        config = {"bus_kwargs": self.bus_kwargs, "period_s": self.period_s, "host_timeout_s": self.host_timeout_s,
+                  "rt_priority": self.rt_priority}
         process.stdin.write((json.dumps(config) + "\n").encode())
         ready = threading.Event()
         self._monitor = threading.Thread(target=self._watch, args=(process, ready), name="pzdrig-heartbeat-monitor",
@@ -178,6 +185,8 @@ class HeartbeatProcess:
                 report = json.loads(line)
                 if report.get("ready"):
                     ready.set()
+                elif "scheduling" in report:
+                    self.scheduling = str(report["scheduling"])
                 elif "max_interval_s" in report:
                     self.max_interval_s = float(report["max_interval_s"])
                 elif "fault" in report:

@@ -4,9 +4,10 @@ It shares no GIL with the host (web server, CAN reader, storage), so a host thre
 or descheduled while holding it cannot stretch the heartbeat. It still only beats while the host is
 alive: the host feeds it through its stdin pipe.
 
-stdin, first line: JSON ``{"bus_kwargs": {...}, "period_s": 0.02, "host_timeout_s": 0.25}``; then
-raw bytes, each one a feed carrying the host state (0 idle, 1 running, 2 fault).
-stdout: one JSON object a line: ``{"ready": true}`` after the first heartbeat was sent,
+stdin, first line: JSON ``{"bus_kwargs": {...}, "period_s": 0.02, "host_timeout_s": 0.25,
+"rt_priority": 10}``; then raw bytes, each one a feed carrying the host state (0 idle, 1 running, 2 fault).
+stdout: one JSON object a line: ``{"scheduling": text}`` (the policy it got), ``{"ready": true}``
+after the first heartbeat was sent,
 ``{"max_interval_s": x}`` whenever the longest interval between two sends grows by >= 1 ms,
 ``{"fault": "BUS_ERROR", "reason": ...}`` on a failed send (once until a send succeeds again),
 ``{"exit": reason}`` before it stops by itself.
@@ -17,6 +18,12 @@ It stops sending, and exits, when
 - no feed arrived for ``host_timeout_s`` (the host is stalled or its supervisor is dead; exit 3).
 
 Either way the rig controller's watchdog trips 0.1 s after the last heartbeat.
+
+With ``rt_priority`` > 0 it asks for SCHED_FIFO at that priority (needs CAP_SYS_NICE or an rtprio
+limit, ``ulimit -r``): on 2 cores at load average 5-7 a normally scheduled process waited up to
+110-230 ms for a CPU, a SCHED_FIFO one at most 0.3 ms past its 20 ms period (``rig/README.md``). It
+sleeps in ``select`` between heartbeats (< 0.1 % of a core), and the kernel's RT throttling caps any
+real-time process at 95 % of a CPU. If refused, it runs normally scheduled and says so.
 
 It only sends, so it asks for no traffic: on socketcand it stays in BCM mode (``SocketcandSender``;
 python-can's client always switches to raw mode, which would stream every 5 kHz frame to it), on
@@ -89,6 +96,17 @@ def open_sender(bus_kwargs: dict) -> SocketcandSender | can.BusABC:
     return can.Bus(**bus_kwargs, can_filters=ACCEPT_NOTHING)
 
 
+def set_scheduling(rt_priority: int) -> str:
+    """SCHED_FIFO at ``rt_priority`` (0: leave the normal policy); returns what the process got."""
+    if rt_priority <= 0:
+        return "normal (rt_priority 0)"
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt_priority))
+    except OSError as exc:
+        return f"normal: SCHED_FIFO {rt_priority} refused ({exc}; needs CAP_SYS_NICE or ulimit -r >= {rt_priority})"
+    return f"SCHED_FIFO {rt_priority}"
+
+
 def _emit(out: IO[str], **fields: object) -> None:
     out.write(json.dumps(fields) + "\n")
     out.flush()
@@ -99,6 +117,7 @@ def run(config: dict, feed_fd: int, out: IO[str]) -> int:
     period = float(config["period_s"])
     host_timeout = float(config["host_timeout_s"])
     message = load_database().get_message_by_name("HEARTBEAT")
+    _emit(out, scheduling=set_scheduling(int(config.get("rt_priority", 0))))
     try:
         bus = open_sender(config["bus_kwargs"])
     except Exception as exc:  # noqa: BLE001 - reported to the host, which refuses to connect

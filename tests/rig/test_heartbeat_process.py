@@ -59,10 +59,17 @@ def test_fed_process_beats_and_a_host_without_feed_stops_it(standalone):  # noqa
     info, _ = standalone
     faults = []
     heartbeat = HeartbeatProcess(bus_kwargs(info), period_s=0.02, host_timeout_s=0.3,
-                                 on_fault=lambda *fault: faults.append(fault))
+                                 on_fault=lambda *fault: faults.append(fault), rt_priority=5)
     monitor = can.Bus(**bus_kwargs(info))
     try:
         heartbeat.start()
+        # real-time where the system allows it, else normal scheduling and the reason (never silent)
+        if heartbeat.scheduling == "SCHED_FIFO 5":
+            assert os.sched_getscheduler(heartbeat.pid) == os.SCHED_FIFO
+            assert os.sched_getparam(heartbeat.pid).sched_priority == 5
+        else:
+            assert heartbeat.scheduling.startswith("normal: SCHED_FIFO 5 refused")
+            assert os.sched_getscheduler(heartbeat.pid) == os.SCHED_OTHER
         started = time.monotonic()
         times = []
         while time.monotonic() - started < 1.0:  # fed like the Rig's supervisor does
@@ -93,6 +100,8 @@ def test_orderly_stop_ends_the_heartbeat_without_a_fault(standalone):  # noqa: F
     try:
         heartbeat.start()
         pid = heartbeat.pid
+        assert heartbeat.scheduling == "normal (rt_priority 0)"
+        assert os.sched_getscheduler(pid) == os.SCHED_OTHER
         heartbeat.stop()
         stopped = time.monotonic()
         assert pid_gone(pid)
@@ -144,6 +153,7 @@ def test_killed_heartbeat_process_is_a_fault_and_the_rig_goes_safe(standalone): 
     try:
         health = rig.link_health()
         assert health["heartbeat_mode"] == "process" and health["heartbeat_alive"]
+        assert health["heartbeat_scheduling"].startswith(("SCHED_FIFO 10", "normal: SCHED_FIFO 10 refused"))
         rig.enable_hydraulics()
         wait_until(lambda: rig.status().state == "ENABLED_HOLD")
         rig.set_voltage(40.0)

@@ -162,9 +162,11 @@ class Database:
         )
 
     def user_for_token(self, token: str) -> dict[str, Any] | None:
-        """The user of an active token (not revoked, not expired), else None."""
+        """The user (``id``, ``name``, ``role``) of an active token (not revoked, not expired), else None."""
         record = self.token_record(token)
-        return record if record is not None and token_active(record) else None
+        if record is None or not token_active(record):
+            return None
+        return {"id": record["id"], "name": record["name"], "role": record["role"]}
 
     def token_is_active(self, token_id: int) -> bool:
         record = self.query_one("SELECT revoked, expires_at FROM tokens WHERE id = ?", (token_id,))

@@ -47,7 +47,8 @@ def planted(sim_api):
     folder with a plot, so that the plot endpoint itself is shown to serve."""
     data_dir = sim_api.service.data_dir
     places = [data_dir.parent / "secret.png", data_dir / "secret.png", data_dir / "runs" / "secret.png",
-              data_dir / "identifications" / "secret.png", data_dir / "identifications" / "c_eq.png"]
+              data_dir / "identifications" / "secret.png", data_dir / "identifications" / "c_eq.png",
+              data_dir / "c_eq.png", data_dir.parent / "c_eq.png"]  # where a job id '..' would point
     for place in places:
         place.parent.mkdir(parents=True, exist_ok=True)
         place.write_bytes(b"\x89PNG" + SENTINEL)

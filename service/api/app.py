@@ -60,9 +60,8 @@ def create_app(service: Service, manage_lifecycle: bool = True) -> FastAPI:
 
     @app.get(f"{API_PREFIX}/health", tags=["service"])
     def health() -> dict:
-        """Liveness (no auth): version and data directory."""
-        return {"status": "ok", "version": __version__, "data_dir": str(service.data_dir),
-                "simulated": service.sim is not None}
+        """Liveness (no auth): version and whether the rig is simulated (no server paths)."""
+        return {"status": "ok", "version": __version__, "simulated": service.sim is not None}
 
     for module in (routes_runs, routes_rig, routes_catalog, routes_tokens, routes_events, routes_uploads, routes_jobs):
         app.include_router(module.router, prefix=API_PREFIX)

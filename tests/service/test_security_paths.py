@@ -155,3 +155,10 @@ def test_the_raw_server_serves_real_assets(raw_server, planted) -> None:
     assert status == 200 and len(answer) > 100
     status, answer = raw_server.get(f"/api/v1/identifications/{JOB_ID}/plots/c_eq.png", planted.tokens["viewer"])
     assert status == 200 and answer.endswith(b"\x89PNG-the-real-plot")
+
+
+def test_health_names_no_server_path(sim_api) -> None:
+    """The one unauthenticated answer tells no directory of the server."""
+    health = sim_api.client.get("/api/v1/health")
+    assert health.status_code == 200 and health.json()["status"] == "ok"
+    assert str(sim_api.service.data_dir.resolve()) not in health.text and "/tmp" not in health.text

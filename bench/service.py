@@ -17,28 +17,23 @@ import argparse
 import json
 import statistics
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 import httpx
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from tests.service.live import ServeProcess, SimRigProcess, add_user  # noqa: E402
-
-TERMINAL = {"completed", "aborted", "failed", "interrupted"}
-
-
-def rss_mb(pid: int) -> float:
-    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1]) / 1024.0
-    return float("nan")
-
-
-def percentile(values: list[float], q: float) -> float:
-    ordered = sorted(values)
-    return ordered[min(len(ordered) - 1, int(round(q * (len(ordered) - 1))))]
+from bench.live_service import (  # noqa: E402
+    TERMINAL,
+    add_rt_priority_options,
+    capture_sequence,
+    live_service,
+    load_average,
+    percentile,
+    rss_mb,
+    sample_count,
+    start_run,
+)
 
 
 def measure_estop(client: httpx.Client, count: int) -> list[float]:
@@ -69,68 +64,58 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--request-rate", type=float, default=50.0, help="GET /runs/{id} per second")
     parser.add_argument("--frequency-hz", type=float, default=1.0)
     parser.add_argument("--estops", type=int, default=5, help="e-stop round trips measured after the capture")
+    add_rt_priority_options(parser)
     args = parser.parse_args(argv)
-    cycles = max(1, int(round(args.minutes * 60 * args.frequency_hz)))
-    expected_samples = int(round(cycles * args.rate_hz / args.frequency_hz))
-    with tempfile.TemporaryDirectory(prefix="pzdrig-bench-service-") as tmp:
-        data_dir = Path(tmp)
-        sim = SimRigProcess()
-        config = data_dir / "pzdrig.toml"
-        config.write_text(sim.rig_toml())
-        token = add_user(data_dir, "bench", "operator")
-        server = ServeProcess(data_dir, config)
-        try:
-            client = httpx.Client(base_url=server.url, headers={"Authorization": f"Bearer {token}"}, timeout=10)
-            sequence = {"name": "bench 5 kHz", "sample_rate_hz": args.rate_hz,
-                        "steps": [{"voltage_v": 75.0, "warmup_cycles": 0, "cycles": cycles,
-                                   "excitation": {"frequency_hz": args.frequency_hz, "amplitude_mm": 10.0}}]}
-            response = client.post("/api/v1/runs", json={"sequence": sequence})
-            response.raise_for_status()
-            run_id = response.json()["id"]
-            latencies_ms: list[float] = []
-            rss: list[tuple[float, float]] = []
-            period = 1.0 / args.request_rate
-            next_request = time.monotonic()
-            next_rss = 0.0
-            t0 = time.monotonic()
-            state = "queued"
-            while state not in TERMINAL:
-                now = time.monotonic()
-                if now >= next_rss:
-                    rss.append((now - t0, rss_mb(server.process.pid)))
-                    next_rss = now + 5.0
-                started = time.perf_counter()
-                view = client.get(f"/api/v1/runs/{run_id}").json()
-                if view["state"] == "running":
-                    latencies_ms.append((time.perf_counter() - started) * 1e3)
-                state = view["state"]
-                next_request += period
-                time.sleep(max(0.0, next_request - time.monotonic()))
-            rss.append((time.monotonic() - t0, rss_mb(server.process.pid)))
-            docs = client.get(f"/api/v1/runs/{run_id}/documents").json()
-            heartbeat_max_s = client.get("/api/v1/rig/status").json().get("heartbeat_max_interval_s")
-            estop_ms = measure_estop(client, args.estops)
-            client.close()
-        finally:
-            server.stop()
-            sim.stop()
-    stop = docs.get("stop") or {}
-    recorded = int(stop.get("num_samples", 0))
-    steps = docs.get("steps") or [{}]
-    duration_s = ((steps[0].get("last_time_s") or 0) - (steps[0].get("first_time_s") or 0)) + 1 / args.rate_hz
+    sequence, expected_samples = capture_sequence("bench 5 kHz", args.minutes, args.rate_hz, args.frequency_hz)
+    load_start = load_average()
+    with live_service(sim_rt_priority=args.sim_rt_priority,
+                      serve_rt_priority=args.serve_rt_priority) as live:
+        server, client = live.server, live.client
+        run_id = start_run(client, sequence)
+        latencies_ms: list[float] = []
+        rss: list[tuple[float, float]] = []
+        period = 1.0 / args.request_rate
+        next_request = time.monotonic()
+        next_rss = 0.0
+        t0 = time.monotonic()
+        state = "queued"
+        while state not in TERMINAL:
+            now = time.monotonic()
+            if now >= next_rss:
+                rss.append((now - t0, rss_mb(server.process.pid)))
+                next_rss = now + 5.0
+            started = time.perf_counter()
+            view = client.get(f"/api/v1/runs/{run_id}").json()
+            if view["state"] == "running":
+                latencies_ms.append((time.perf_counter() - started) * 1e3)
+            state = view["state"]
+            next_request += period
+            time.sleep(max(0.0, next_request - time.monotonic()))
+        rss.append((time.monotonic() - t0, rss_mb(server.process.pid)))
+        docs = client.get(f"/api/v1/runs/{run_id}/documents").json()
+        rig_status = client.get("/api/v1/rig/status").json()
+        heartbeat_max_s = rig_status.get("heartbeat_max_interval_s")
+        heartbeat_mode = rig_status.get("can_link", {}).get("heartbeat_mode")
+        load_end = load_average()
+        estop_ms = measure_estop(client, args.estops)
+    counts = sample_count(docs, expected_samples)
+    recorded = counts["recorded_samples"]
+    duration_s = sum((step.get("last_time_s") or 0) - (step.get("first_time_s") or 0) + 1 / args.rate_hz
+                     for step in docs.get("steps") or [])
     running_rss = [value for t, value in rss if t > 0.2 * rss[-1][0]] or [rss[-1][1]]
     result = {
         "bench": "service", "state": state, "reason": view.get("reason"), "sample_rate_hz": args.rate_hz,
         "capture_s": round(duration_s, 3), "requests": len(latencies_ms),
         "get_run_p50_ms": round(statistics.median(latencies_ms), 3) if latencies_ms else None,
         "get_run_p99_ms": round(percentile(latencies_ms, 0.99), 3) if latencies_ms else None,
-        "expected_samples": expected_samples, "recorded_samples": recorded,
-        "dropped_samples": expected_samples - recorded + int(stop.get("missing_samples", 0) or 0),
-        "counter_gaps": stop.get("counter_gaps"),
+        **counts,
         "rss_start_mb": round(running_rss[0], 1), "rss_end_mb": round(running_rss[-1], 1),
         "rss_max_mb": round(max(v for _, v in rss), 1),
         "rss_growth_mb": round(running_rss[-1] - running_rss[0], 1),
         "heartbeat_max_interval_ms": round(heartbeat_max_s * 1e3, 1) if heartbeat_max_s else None,
+        "heartbeat_mode": heartbeat_mode, "sim_rt_priority": args.sim_rt_priority,
+        "serve_rt_priority": args.serve_rt_priority,
+        "load_average_start": load_start, "load_average_end": load_end,
         "estop_round_trip_p50_ms": round(statistics.median(estop_ms), 3) if estop_ms else None,
         "estop_round_trip_max_ms": round(max(estop_ms), 3) if estop_ms else None,
     }
@@ -141,7 +126,9 @@ def main(argv: list[str] | None = None) -> int:
           f"counter gaps {result['counter_gaps']} (goal 0)")
     print(f"service RSS: {result['rss_start_mb']} MB at 20 % -> {result['rss_end_mb']} MB at end "
           f"(max {result['rss_max_mb']} MB; goal flat)")
-    print(f"longest heartbeat interval in the service: {result['heartbeat_max_interval_ms']} ms (rig trips at 100 ms)")
+    print(f"longest heartbeat interval in the service: {result['heartbeat_max_interval_ms']} ms "
+          f"({heartbeat_mode}; rig trips at 100 ms)")
+    print(f"load average (1/5/15 min) at start {load_start}, at end of the capture {load_end}")
     print(f"POST /rig/estop round trip (ESTOP frame sent before the answer): p50 "
           f"{result['estop_round_trip_p50_ms']} ms, max {result['estop_round_trip_max_ms']} ms")
     print(json.dumps(result))

@@ -41,17 +41,18 @@ class SimRigProcess(launcher.SimRigProcess):
 
 
 class ServeProcess:
-    """``pzdrig serve`` on a free port with the given data dir and config."""
+    """``pzdrig serve`` on a free port with the given data dir and config (``rt_priority`` > 0: under
+    SCHED_FIFO, for benchmarks on a shared machine; needs root or ``ulimit -r``)."""
 
     def __init__(self, data_dir: Path, config: Path, extra_env: dict[str, str] | None = None,
-                 startup_timeout_s: float = 60.0) -> None:
+                 startup_timeout_s: float = 60.0, rt_priority: int = 0) -> None:
         self.port = free_port()
         self.url = f"http://127.0.0.1:{self.port}"
         self.log = open(data_dir / f"serve-{self.port}.log", "w")  # noqa: SIM115
         env = {**os.environ, "PZDRIG_FLUSH_PERIOD_S": "0.25", **(extra_env or {})}
         self.process = subprocess.Popen([*PZDRIG, "serve", "--data-dir", str(data_dir), "--config", str(config),
                                          "--port", str(self.port)], stdout=self.log, stderr=subprocess.STDOUT,
-                                        env=env)
+                                        env=env, preexec_fn=realtime(rt_priority) if rt_priority > 0 else None)
         self.log_path = data_dir / f"serve-{self.port}.log"
         try:
             self._wait_healthy(timeout_s=startup_timeout_s)
@@ -83,6 +84,11 @@ class ServeProcess:
     def stop(self) -> None:
         launcher.terminate(self.process, 20.0)
         self.log.close()
+
+
+def realtime(priority: int):
+    """A ``preexec_fn`` that puts the child under SCHED_FIFO at ``priority``."""
+    return lambda: os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
 
 
 def add_user(data_dir: Path, name: str, role: str) -> str:

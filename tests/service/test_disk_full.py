@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import logging
 import threading
 import time
 from pathlib import Path
@@ -22,7 +23,7 @@ import pytest
 from tests.service.conftest import ROLES, Api, short_sequence
 from tests.service.small_fs import grow_tmpfs, small_tmpfs
 
-SMALL_FS_SIZE = "1m"   # the run directories' filesystem: full within seconds at 2 kHz
+SMALL_FS_SIZE = "256k"  # the run directories' filesystem: full within seconds at 1 kHz
 VOLTAGE_V = 100.0      # the stack is charged during the capture: 0 V afterwards is the safe state's doing
 
 
@@ -80,7 +81,7 @@ def test_disk_full_mid_capture_fails_the_run_safely_and_keeps_what_was_flushed(t
 
 
 def _check_disk_full_run(api: Api, service, events: HubEvents, runs_dir: Path) -> None:
-    sequence = short_sequence(steps=1, frequency_hz=2.0, cycles=240, warmup_cycles=1, sample_rate_hz=2000.0,
+    sequence = short_sequence(steps=1, frequency_hz=2.0, cycles=240, warmup_cycles=1, sample_rate_hz=1000.0,
                               amplitude_mm=10.0, first_voltage_v=VOLTAGE_V)  # 120 s if the disk had room
     response = api.post("/runs", json={"sequence": sequence})
     assert response.status_code == 202, response.text
@@ -140,7 +141,7 @@ def _check_disk_full_run(api: Api, service, events: HubEvents, runs_dir: Path) -
     short = short_sequence(steps=1, cycles=2, sample_rate_hz=500.0)
     next_id = api.post("/runs", json={"sequence": short}).json()["id"]
     done = api.wait_state(next_id, {"completed", "aborted", "failed", "interrupted"}, timeout_s=60.0)
-    assert done["state"] == "completed", done
+    assert done["state"] == "completed", done["reason"]
     assert done["samples"] == 2 * 500 / 2.0 == pq.read_table(runs_dir / next_id / "samples").num_rows
 
 
@@ -159,7 +160,7 @@ def test_database_on_the_full_disk_too_the_run_still_goes_safe_and_the_failure_i
         tokens = {role: service.db.add_user(f"user-{role}", role) for role in ROLES}
         with TestClient(create_app(service)) as client:
             api = Api(client, tokens, service)
-            sequence = short_sequence(steps=1, frequency_hz=2.0, cycles=240, sample_rate_hz=2000.0,
+            sequence = short_sequence(steps=1, frequency_hz=2.0, cycles=240, sample_rate_hz=1000.0,
                                       first_voltage_v=VOLTAGE_V)
             run_id = api.post("/runs", json={"sequence": sequence}).json()["id"]
             api.wait(lambda: service.engine.active_run_id == run_id, timeout_s=20.0, what="the run to start")
@@ -169,7 +170,10 @@ def test_database_on_the_full_disk_too_the_run_still_goes_safe_and_the_failure_i
             api.wait(lambda: sim.truth()["rig_state"] != 2 and abs(sim.truth()["velocity_m_s"]) < 0.005,
                      timeout_s=5.0, what="actuator at rest")
             assert service.engine.get(run_id).machine.state.value == "failed"
-            logged = "\n".join(record.getMessage() for record in caplog.records if record.levelname == "ERROR")
-            assert f"run {run_id} failed: disk full writing " in logged, logged
+            logged = "\n".join(f"{record.getMessage()} {logging.Formatter().formatException(record.exc_info)}"
+                               if record.exc_info else record.getMessage()
+                               for record in caplog.records if record.levelname == "ERROR")
+            assert f"run {run_id} failed" in logged, logged  # a segment, the CAN log, run.json or SQLite first
+            assert "No space left on device" in logged or "database or disk is full" in logged, logged
             print(f"DB row: {service.db.get_run(run_id)['state']!r}; log:\n{logged[-600:]}")
             assert api.get("/rig/status").status_code == 200

@@ -5,6 +5,8 @@ no job is created, and no answer or job error names a server path."""
 from __future__ import annotations
 
 import io
+import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,6 +14,7 @@ import pytest
 from tests.service.conftest import TERMINAL
 
 SECRET = "PZDRIG-SOURCE-SENTINEL"
+SAMPLE_RUN = Path(__file__).resolve().parents[2] / "sample_logs" / "characterisation-sim"
 
 
 def viscous_files(levels=(0.0, 0.5, 1.0), frequency_hz: float = 1.0, amplitude_mm: float = 10.0
@@ -201,3 +204,24 @@ def test_bad_uploads_are_refused_and_leave_nothing_behind(api) -> None:
     assert view["state"] == "failed" and "missing.txt" in view["error"]
     assert str(api.service.data_dir.resolve()) not in view["error"] and "/tmp" not in view["error"]
     assert f"identifications/{view['id']}/upload/missing.txt" in view["error"]
+
+
+
+def test_a_run_id_is_read_from_the_runs_folder_and_a_linked_run_is_not(api, folders) -> None:
+    pytest.importorskip("identify.jobs")
+    if not (SAMPLE_RUN / "run.json").is_file():
+        pytest.skip(f"{SAMPLE_RUN} absent (python -m service.tools.record_sample_logs)")
+    _, outside = folders
+    runs = api.service.settings.runs_dir
+    run_id = "20000101T000000-a1b2c3"
+    if not (runs / run_id).is_dir():
+        shutil.copytree(SAMPLE_RUN, runs / run_id)
+    view = finished(api, api.post("/identifications", role="engineer",
+                                  json={"sources": [run_id], "model": "viscous", "seed": 0}))
+    assert view["state"] == "completed", view["error"]
+    linked = "20000101T000000-11111b"
+    (outside / "run").mkdir(exist_ok=True)
+    (outside / "run" / "run.json").write_text("{}")
+    (runs / linked).unlink(missing_ok=True)
+    (runs / linked).symlink_to(outside / "run", target_is_directory=True)
+    assert "neither a run id" in refused(api, [linked])

@@ -1,11 +1,14 @@
 """System tests: real uvicorn (`pzdrig serve`) against the standalone `pzdrig sim-rig` over socketcand
-and the amplifier pty; crash (kill -9) and restart; schemathesis; the web page in headless Chromium."""
+and the amplifier pty; crash (kill -9) and restart; stateful schemathesis; the web page in headless Chromium."""
 
 from __future__ import annotations
 
 import io
+import json
+import math
+import os
+import re
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -16,11 +19,13 @@ import pytest
 
 from service.storage.segments import read_samples
 from tests.service.conftest import TERMINAL
+from tests.service.fuzz import EXCLUDED, Tally, make_fixtures, run_schemathesis, settle
 from tests.service.live import ServeProcess, SimRigProcess, add_user
 
 RATE_HZ = 1000.0
 FREQUENCY_HZ = 2.0
 CYCLES = 3
+FUZZ_CI_EXAMPLES = 10
 
 
 def sequence(voltages: list[float], cycles: int = CYCLES, warmup_cycles: int = 1) -> dict:
@@ -81,20 +86,48 @@ def test_three_voltage_sequence_over_http(live) -> None:
     assert len(csv) == 3 * expected
 
 
-def test_schemathesis_finds_no_server_error(live) -> None:
+def fuzz(live, tmp_path: Path, max_examples: int, seed: int | None, timeout_s: float, live_run_s: float) -> Tally:
+    """Stateful schemathesis as a fresh admin, from the fixtures' resources; the rig left idle after."""
     _, server, _, data_dir, _ = live
-    admin = add_user(data_dir, "fuzz", "admin")
-    result = subprocess.run(
-        [sys.executable, "-m", "schemathesis.cli", "run", f"{server.url}/openapi.json",
-         "--checks", "not_a_server_error", "--max-examples", "8", "--phases", "examples,coverage,fuzzing",
-         "--header", f"Authorization: Bearer {admin}", "--exclude-path-regex", "events$", "--seed", "1",
-         "--request-timeout", "20", "--workers", "1"],
-        capture_output=True, text=True, timeout=200)
-    assert result.returncode == 0, result.stdout[-4000:] + result.stderr[-2000:]
-    httpx.post(f"{server.url}/api/v1/rig/reset", headers={"Authorization": f"Bearer {admin}"})
-    for run in httpx.get(f"{server.url}/api/v1/runs", headers={"Authorization": f"Bearer {admin}"}).json():
-        if run["state"] not in TERMINAL:
-            httpx.post(f"{server.url}/api/v1/runs/{run['id']}/abort", headers={"Authorization": f"Bearer {admin}"})
+    name = f"fuzz-{tmp_path.name}"
+    headers = {"Authorization": f"Bearer {add_user(data_dir, name, 'admin')}"}
+    with httpx.Client(base_url=server.url, headers=headers, timeout=30) as admin:
+        known = make_fixtures(admin, data_dir, protected_users=[name, "op"], live_run_s=live_run_s)
+        started = time.monotonic()
+        try:
+            result, tally = run_schemathesis(server.url, headers["Authorization"].split()[1], known, tmp_path,
+                                             max_examples, seed, timeout_s)
+        finally:
+            settle(admin)
+    summary = {**tally.summary(), "max_examples_per_operation": max_examples, "seed": seed,
+               "wall_s": round(time.monotonic() - started, 1)}
+    print(json.dumps(summary))
+    assert result.returncode == 0, result.stdout[-6000:] + result.stderr[-2000:]
+    assert summary["server_errors"] == 0, summary
+    assert tally.phases["stateful"] > 0, summary  # the links were followed
+    assert tally.share(404) < 0.2, summary  # the core was reached, not the 404 path
+    assert summary["not_called"] == [], summary
+    assert summary["without_2xx"] == [], summary  # every operation succeeded at least once (fuzz.NO_2XX_EXPECTED)
+    return tally
+
+
+def test_schemathesis_stateful_no_server_error(live, tmp_path: Path) -> None:
+    """CI: a fixed seed and a modest number of examples per operation, all four phases."""
+    fuzz(live, tmp_path, max_examples=FUZZ_CI_EXAMPLES, seed=1, timeout_s=600, live_run_s=60)
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not os.environ.get("PZDRIG_FUZZ_EXAMPLES"),
+                    reason="opt-in: PZDRIG_FUZZ_EXAMPLES=2000 (total examples) runs the long stateful fuzz")
+def test_schemathesis_stateful_many_examples(live, tmp_path: Path) -> None:
+    """Opt-in: at least PZDRIG_FUZZ_EXAMPLES responses in all, a random seed unless PZDRIG_FUZZ_SEED."""
+    total = int(os.environ["PZDRIG_FUZZ_EXAMPLES"])
+    operations = len([m for p, ms in httpx.get(f"{live[1].url}/openapi.json").json()["paths"].items()
+                      for m in ms if not re.search(EXCLUDED, p)])
+    seed = int(os.environ["PZDRIG_FUZZ_SEED"]) if os.environ.get("PZDRIG_FUZZ_SEED") else None
+    tally = fuzz(live, tmp_path, max_examples=math.ceil(total / operations), seed=seed, timeout_s=7200,
+                 live_run_s=300)
+    assert len(tally.records) >= total, tally.summary()
 
 
 def test_web_page_in_headless_chromium(live) -> None:

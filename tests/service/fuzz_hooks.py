@@ -1,0 +1,175 @@
+"""Schemathesis hooks for the fuzz tests of ``test_fuzz.py`` (loaded by path through SCHEMATHESIS_HOOKS).
+
+- ``before_call``: three in four well-formed ids the fuzzer made up are swapped for ids that exist (the
+  test's fixtures: a completed run, a stored sequence, a damper with an accepted identification and its
+  plots, spare users and tokens; for pause/hold/resume/abort a long run running or queued, or the run last
+  started; for POST /identifications the completed run with the viscous model), so operations reach
+  their core rather than their 404; malformed ids stay, for the 422s. Sequences sent to the rig are
+  shortened (<= 2 steps of <= 1.5 s) so the simulated rig never runs for long. The fuzz admin's and the
+  other tests' tokens are never revoked (a revocation is redirected to the spare user).
+- ``after_call``: every response is logged to ``$PZDRIG_FUZZ_LOG`` (one JSON line: method, path
+  template, status, phase) for the test to count, and the ids in it are remembered as existing.
+
+``$PZDRIG_FUZZ_IDS`` is a JSON file of the fixtures' ids (keys as in ``KNOWN``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import threading
+import zlib
+from typing import Any
+
+import schemathesis
+
+from service.api.params import (
+    DAMPER_ID_PATTERN,
+    JOB_ID_PATTERN,
+    PLOT_NAME_PATTERN,
+    RUN_ID_PATTERN,
+    SQLITE_INTEGER_MAX,
+)
+
+KNOWN: dict[str, Any] = json.loads(open(os.environ["PZDRIG_FUZZ_IDS"]).read())  # noqa: SIM115
+LOG_PATH = os.environ["PZDRIG_FUZZ_LOG"]
+STEP_MAX_S = 1.5
+RUN_ACTIONS = ("/pause", "/hold", "/resume", "/abort")
+TERMINAL = {"completed", "aborted", "failed", "interrupted"}
+seen: set[str] = set()
+latest_run: list[str] = []
+over: set[str] = set()
+"""Runs known to be over (aborted by the fuzzer, or a 409 naming a terminal state)."""
+lock = threading.Lock()
+
+
+def as_int(value: Any) -> int | None:
+    """An integer id as the server reads it from a path: an int, or a string of digits (the coverage
+    phase sends path values as strings)."""
+    if isinstance(value, int) and not isinstance(value, bool):
+        return value
+    return int(value) if isinstance(value, str) and value.isascii() and value.isdigit() else None
+
+
+def well_formed(kind: str, value: Any) -> bool:
+    """``value`` has the real form of a ``kind`` id (so the server would answer 404, not 422, if unknown)."""
+    if kind in ("sequence_id", "token_id"):
+        number = as_int(value)
+        return number is not None and 1 <= number <= SQLITE_INTEGER_MAX
+    pattern = {"run_id": RUN_ID_PATTERN, "job_id": JOB_ID_PATTERN, "damper_id": DAMPER_ID_PATTERN,
+               "plot": PLOT_NAME_PATTERN, "user": r"^[A-Za-z0-9_.@-]+$"}[kind]
+    return isinstance(value, str) and len(value) <= 100 and re.fullmatch(pattern.strip("^$"), value) is not None
+
+
+def pick(choices: list[Any], salt: str) -> Any:
+    return choices[zlib.crc32(salt.encode()) % len(choices)]
+
+
+def swap(kind: str, value: Any, salt: str, known: Any, stale: set[str] | None = None) -> Any:
+    """``known`` in place of a made-up (or ``stale``) well-formed ``value`` three times in four (by a hash:
+    reproducible). Ids the service answered with are kept: schemathesis reuses them by itself."""
+    made_up = str(value) not in seen or str(value) in (stale or set())
+    if not well_formed(kind, value) or not made_up or zlib.crc32(f"{salt}{value}".encode()) % 4 == 0:
+        return value
+    return known
+
+
+def action_target(path: str) -> str:
+    """A run for pause/hold/resume (the first not known to be over: running, or next to run) or for abort
+    (the last such: queued), among the long fixture runs and the runs the fuzzer started."""
+    alive = [run for run in KNOWN["live_run_ids"] + latest_run[-3:] if run not in over]
+    if not alive:
+        return KNOWN["run_id"]
+    return alive[-1] if path.endswith("/abort") else alive[0]
+
+
+def shorten(sequence: Any) -> None:
+    """At most 2 steps of at most STEP_MAX_S each (a faster sine), a temperature wait of at most 1 s."""
+    if not isinstance(sequence, dict) or not isinstance(sequence.get("steps"), list):
+        return
+    sequence["steps"] = sequence["steps"][:2]
+    window = sequence.get("temperature_window")
+    if isinstance(window, dict) and isinstance(window.get("timeout_s"), (int, float)):
+        window["timeout_s"] = min(window["timeout_s"], 1.0)
+    for step in sequence["steps"]:
+        if not isinstance(step, dict):
+            continue
+        for key, most in (("cycles", 2), ("warmup_cycles", 1)):
+            if isinstance(step.get(key), int) and not isinstance(step[key], bool):
+                step[key] = min(step[key], most)
+        excitation = step.get("excitation")
+        cycles = sum(step.get(k, d) for k, d in (("cycles", 5), ("warmup_cycles", 2))
+                     if isinstance(step.get(k, d), int))
+        if isinstance(excitation, dict) and isinstance(excitation.get("frequency_hz"), (int, float)):
+            if 0 < excitation["frequency_hz"] < cycles / STEP_MAX_S:
+                excitation["frequency_hz"] = cycles / STEP_MAX_S
+
+
+@schemathesis.hook
+def before_call(context, case, kwargs) -> None:
+    path, method = case.path, case.method.upper()
+    salt = f"{method} {path}"
+    params = case.path_parameters or {}
+    if "run_id" in params:
+        if path.endswith(RUN_ACTIONS):  # a run over is as good as made up for these
+            params["run_id"] = swap("run_id", params["run_id"], salt, action_target(path), over)
+        else:
+            params["run_id"] = swap("run_id", params["run_id"], salt, KNOWN["run_id"])
+    if "job_id" in params:
+        params["job_id"] = swap("job_id", params["job_id"], salt, KNOWN["job_id"])
+    if "damper_id" in params:
+        params["damper_id"] = swap("damper_id", params["damper_id"], salt, KNOWN["damper_id"])
+    if "sequence_id" in params:
+        params["sequence_id"] = swap("sequence_id", params["sequence_id"], salt, KNOWN["sequence_id"])
+    if "name" in params and path.endswith("/plots/{name}"):
+        params["name"] = swap("plot", params["name"], salt, pick(KNOWN["plots"], str(params["name"])))
+    if "name" in params and path.endswith("/users/{name}/tokens"):
+        if method == "DELETE" and str(params["name"]) in KNOWN["protected_users"]:
+            params["name"] = KNOWN["spare_user"]
+        else:
+            params["name"] = swap("user", params["name"], salt, KNOWN["spare_user"])
+    if "token_id" in params:
+        if as_int(params["token_id"]) in KNOWN["protected_token_ids"]:
+            params["token_id"] = pick(KNOWN["spare_token_ids"], str(params["token_id"]))
+        else:
+            params["token_id"] = swap("token_id", params["token_id"], salt,
+                                      pick(KNOWN["spare_token_ids"], str(params["token_id"])))
+    body = case.body
+    if isinstance(body, dict) and method == "POST":
+        if path.endswith(("/runs", "/sequences")):
+            shorten(body.get("sequence"))
+            if "sequence_id" in body:
+                body["sequence_id"] = swap("sequence_id", body["sequence_id"], salt, KNOWN["sequence_id"])
+        if path.endswith("/validations") and "identification_id" in body:
+            body["identification_id"] = swap("job_id", body["identification_id"], salt, KNOWN["job_id"])
+        if path.endswith("/identifications") and isinstance(body.get("sources"), list):
+            if zlib.crc32(f"{salt}{body['sources']}".encode()) % 4:  # a real run, a light model
+                body.update(sources=[KNOWN["run_id"]], model="viscous")
+
+
+def ids_in(payload: Any) -> list[str]:
+    items = payload if isinstance(payload, list) else [payload]
+    return [str(item["id"]) for item in items if isinstance(item, dict) and "id" in item]
+
+
+@schemathesis.hook
+def after_call(context, case, response) -> None:
+    meta = case.meta
+    record = {"method": case.method.upper(), "path": case.path, "status": response.status_code,
+              "phase": str(meta.phase.name) if meta is not None else None,
+              "run_id": (case.path_parameters or {}).get("run_id")}
+    try:
+        payload = response.json()
+    except Exception:  # not JSON (CSV, PNG, Parquet, MF4)
+        payload = None
+    with lock:
+        seen.update(ids_in(payload))
+        if record["method"] == "POST" and case.path.endswith("/runs") and response.status_code == 202:
+            latest_run.append(str(payload["id"]))
+        run_id = (case.path_parameters or {}).get("run_id")
+        if case.path.endswith(RUN_ACTIONS) and isinstance(payload, dict) and (
+                (case.path.endswith("/abort") and response.status_code == 202) or payload.get("state") in TERMINAL):
+            over.add(str(run_id))
+        with open(LOG_PATH, "a") as log:
+            log.write(json.dumps(record) + "\n")

@@ -173,7 +173,8 @@ def test_database_on_the_full_disk_too_the_run_still_goes_safe_and_the_failure_i
             logged = "\n".join(f"{record.getMessage()} {logging.Formatter().formatException(record.exc_info)}"
                                if record.exc_info else record.getMessage()
                                for record in caplog.records if record.levelname == "ERROR")
-            assert f"run {run_id} failed" in logged, logged  # a segment, the CAN log, run.json or SQLite first
+            row = service.db.get_run(run_id)  # a rig fault (load) is recorded there, the disk had room for it
+            assert f"run {run_id} failed" in logged, (row["state"], row["reason"], logged)
             assert "No space left on device" in logged or "database or disk is full" in logged, logged
             print(f"DB row: {service.db.get_run(run_id)['state']!r}; log:\n{logged[-600:]}")
             assert api.get("/rig/status").status_code == 200

@@ -148,10 +148,10 @@ class Rig:
         self._closing.set()
         self.interlocks.expect_status(False)
         self.interlocks.expect_samples(None)
+        self._heartbeat.stop()  # before the supervisor stops feeding it: an orderly stop, not a fault
         for thread in self._threads:
             thread.join(timeout=2.0)
         self._threads = []
-        self._heartbeat.stop()
         self._link.close()
         self._serial.close()
 
@@ -480,7 +480,7 @@ class Rig:
                 self.interlocks.check_timeouts()
                 if self._link.reader_alive:  # no feed without a reader: the heartbeat process stops
                     self._heartbeat.feed(self._link.host_state)
-                    if not self._heartbeat.alive and not self._relinking:
+                    if not self._heartbeat.alive and not (self._relinking or self._closing.is_set()):
                         self.interlocks.report(FaultCode.HEARTBEAT_DEAD, self._heartbeat.death_reason())
             except Exception as exc:  # noqa: BLE001 - never silent
                 self.interlocks.report(FaultCode.READER_DEAD, f"rig supervisor error: {type(exc).__name__}: {exc}")

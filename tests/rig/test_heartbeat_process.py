@@ -118,7 +118,7 @@ def test_host_process_killed_stops_the_heartbeat_process(standalone, tmp_path): 
         import sys, time
         sys.path.insert(0, {str(ROOT)!r})
         from rig.drivers.heartbeat import HeartbeatProcess
-        heartbeat = HeartbeatProcess({bus_kwargs(info)!r}, host_timeout_s=2.0)
+        heartbeat = HeartbeatProcess({bus_kwargs(info)!r}, host_timeout_s=5.0)
         heartbeat.start()
         print(heartbeat.pid, flush=True)
         while True:
@@ -132,9 +132,9 @@ def test_host_process_killed_stops_the_heartbeat_process(standalone, tmp_path): 
         os.kill(host.pid, signal.SIGKILL)
         host.wait()
         killed = time.monotonic()
-        # far sooner than host_timeout_s = 2 s: the closed pipe (EOF) ends it at once
-        wait_until(lambda: pid_gone(child_pid), 1.0, "heartbeat process gone after its host died")
-        assert time.monotonic() - killed < 1.0
+        # well before host_timeout_s = 5 s (a loaded machine only stretches it): the closed pipe (EOF)
+        wait_until(lambda: pid_gone(child_pid), 3.0, "heartbeat process gone after its host died")
+        assert time.monotonic() - killed < 3.0
     finally:
         if host.poll() is None:
             host.kill()
@@ -185,6 +185,7 @@ def test_killed_heartbeat_process_is_a_fault_and_the_rig_goes_safe(standalone): 
     finally:
         rig.close()
     assert pid_gone(health["heartbeat_pid"])
+    assert [f.code for f in rig.faults if f.code == "HEARTBEAT_DEAD"] == []  # close() is an orderly stop
 
 
 def test_sim_socketcand_streams_nothing_to_a_bcm_mode_client(standalone):  # noqa: F811

@@ -26,6 +26,8 @@ HOOKS = Path(__file__).with_name("fuzz_hooks.py")
 SAMPLE_RUN = Path(__file__).resolve().parents[2] / "sample_logs" / "characterisation-sim"
 NO_2XX_EXPECTED = {"POST /api/v1/identifications/upload": "its 202 needs a dataset manifest (TOML) naming the "
                    "uploaded files: content that no schema describes, so no fuzzer makes one"}
+STATEFUL_FACTOR = 5
+"""Stateful scenarios per ``max_examples``: a scenario is a chain of calls along the OpenAPI links."""
 EXCLUDED = "events$"
 """SSE streams: an open ``text/event-stream`` never ends by itself (``max_seconds`` is optional), so
 every generated call without it would hang until the request timeout and test nothing but the timeout."""
@@ -95,6 +97,11 @@ def make_fixtures(client: httpx.Client, data_dir: Path, protected_users: list[st
               for name in [*protected_users, "fuzz-spare-tokens"]}
     live_runs = [client.post("/api/v1/runs", json={"sequence": gentle_sequence(live_run_s)}) for _ in range(3)]
     assert all(r.status_code == 202 for r in live_runs), [r.text for r in live_runs]
+    first = f"/api/v1/runs/{live_runs[0].json()['id']}"
+    deadline = time.monotonic() + 30
+    while (state := client.get(first).json()["state"]) != "running":  # hold needs it running, not arming
+        assert state in ("queued", "arming") and time.monotonic() < deadline, f"{first} is {state}"
+        time.sleep(0.05)
     return {"run_id": run_id, "sequence_id": sequence.json()["id"], "damper_id": "pzd-fuzz", "job_id": job_id,
             "plots": [Path(p).name for p in job_view["plots"]], "spare_user": "fuzz-spare-user",
             "spare_token_ids": tokens.pop("fuzz-spare-tokens"), "protected_users": protected_users,
@@ -153,6 +160,9 @@ def run_schemathesis(url: str, token: str, known: dict, workdir: Path, max_examp
     auth is ``test_auth_matrix``'s)."""
     ids, log = workdir / "fuzz-ids.json", workdir / "fuzz-log.ndjson"
     ids.write_text(json.dumps(known))
+    # the config file schemathesis finds in its working directory: more stateful scenarios (call chains)
+    (workdir / "schemathesis.toml").write_text(
+        f"[phases.stateful.generation]\nmax-examples = {STATEFUL_FACTOR * max_examples}\n")
     log.unlink(missing_ok=True)
     command = [sys.executable, "-m", "schemathesis.cli", "run", f"{url}/openapi.json",
                "--checks", "not_a_server_error", "--max-examples", str(max_examples),
@@ -163,6 +173,7 @@ def run_schemathesis(url: str, token: str, known: dict, workdir: Path, max_examp
         command += ["--seed", str(seed)]
     env = {**os.environ, "SCHEMATHESIS_HOOKS": str(HOOKS), "PZDRIG_FUZZ_IDS": str(ids), "PZDRIG_FUZZ_LOG": str(log)}
     result = subprocess.run(command, capture_output=True, text=True, timeout=timeout_s, cwd=workdir, env=env)
+    (workdir / "schemathesis.txt").write_text(result.stdout + result.stderr)
     records = [json.loads(line) for line in log.read_text().splitlines()] if log.is_file() else []
     paths = httpx.get(f"{url}/openapi.json").json()["paths"]
     declared = {f"{method.upper()} {path}" for path, methods in paths.items() for method in methods

@@ -158,7 +158,7 @@ def after_call(context, case, response) -> None:
     meta = case.meta
     record = {"method": case.method.upper(), "path": case.path, "status": response.status_code,
               "phase": str(meta.phase.name) if meta is not None else None,
-              "run_id": (case.path_parameters or {}).get("run_id")}
+              "run_id": (case.path_parameters or {}).get("run_id"), "elapsed_s": round(response.elapsed, 3)}
     try:
         payload = response.json()
     except Exception:  # not JSON (CSV, PNG, Parquet, MF4)

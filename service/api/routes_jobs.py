@@ -19,7 +19,7 @@ from service.api import auth
 from service.api.job_sources import public_error, source_paths
 from service.api.models import IdentificationIn, ValidationIn
 from service.api.params import DamperId, JobId, PlotName
-from service.engine.engine import jsonable
+from service.jsonable import jsonable
 from service.runtime import new_run_id
 from service.storage.run_store import write_json_atomic
 

@@ -10,7 +10,7 @@ from fastapi import APIRouter, Depends, Request
 
 from service.api import auth
 from service.api.models import EstopRequest
-from service.engine.engine import jsonable
+from service.jsonable import jsonable
 
 router = APIRouter(tags=["rig"])
 

@@ -39,6 +39,8 @@ def run_view(service: Service, run_id: str) -> dict[str, Any]:
         view.update(state=live.machine.state.value, step=live.step_index, step_index=live.step_index,
                     progress=live.progress, pause_requested=live.pause_requested,
                     samples=live.capture.samples_recorded if live.capture else 0)
+    elif live is not None and row["state"] != live.machine.state.value:  # the DB could not record the end
+        view.update(state=live.machine.state.value, reason=live.view_reason)
     return view
 
 

@@ -16,8 +16,8 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
 
+from rig.records import Sample
 from service.storage.segments import SegmentWriter
 
 COUNTER_MODULO = 1 << 16
@@ -51,7 +51,7 @@ class Capture:
     """One run's sample path: rig reader thread -> Parquet segments (+ decimated live samples)."""
 
     def __init__(self, writer: SegmentWriter, sample_rate_hz: float,
-                 live: Callable[[dict[str, Any]], None] | None = None, live_rate_hz: float = 20.0) -> None:
+                 live: Callable[[dict[str, float]], None] | None = None, live_rate_hz: float = 20.0) -> None:
         self.writer = writer
         self.sample_rate_hz = sample_rate_hz
         self.voltage_v = float("nan")
@@ -70,7 +70,7 @@ class Capture:
         self.last_time_s: float | None = None  # rig-clock time of the last sample received, s
 
     # called on the reader thread ----------------------------------------------------------------
-    def on_sample(self, sample: Any) -> None:
+    def on_sample(self, sample: Sample) -> None:
         counter = int(sample.counter)
         if self._last_counter is None:
             self._counter0 = counter
@@ -126,3 +126,18 @@ class Capture:
         while self.gaps:
             gaps.append(self.gaps.popleft())
         return gaps
+
+
+class SampleFeed:
+    """The rig's sample listener for the engine: the reception time of the latest sample (any run or
+    none, for the stale-data check and the rig status) and the current run's ``Capture``, if any."""
+
+    def __init__(self) -> None:
+        self.capture: Capture | None = None
+        self.last_sample_host_s: float | None = None  # host monotonic time of the latest sample, s
+
+    def on_sample(self, sample: Sample) -> None:
+        self.last_sample_host_s = sample.host_time_s
+        capture = self.capture
+        if capture is not None:
+            capture.on_sample(sample)

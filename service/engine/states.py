@@ -1,6 +1,10 @@
-"""The run state machine as an explicit transition table.
+"""The run state machine as an explicit transition table, and the operator's requests on it.
 
 queued -> arming -> running <-> paused -> completed | aborted | failed | interrupted
+
+A request (pause, hold, resume, abort) is accepted in the states ``REQUESTS`` lists and leads to its
+target state (at once, or at the engine's next checkpoint); anywhere else it is refused with
+``InvalidTransition`` (the API answers 409).
 """
 
 from __future__ import annotations
@@ -44,6 +48,37 @@ class InvalidTransition(RuntimeError):
         self.target = target
 
 
+class RunRequest(StrEnum):
+    PAUSE = "pause"    # at the end of the current step
+    HOLD = "hold"      # the actuator holds now; the step is repeated on resume
+    RESUME = "resume"
+    ABORT = "abort"
+
+
+REQUESTS: dict[RunRequest, tuple[frozenset[RunState], RunState]] = {
+    RunRequest.PAUSE: (frozenset({RunState.ARMING, RunState.RUNNING, RunState.PAUSED}), RunState.PAUSED),
+    RunRequest.HOLD: (frozenset({RunState.RUNNING, RunState.PAUSED}), RunState.PAUSED),
+    RunRequest.RESUME: (frozenset({RunState.PAUSED}), RunState.RUNNING),
+    RunRequest.ABORT: (frozenset({RunState.QUEUED, RunState.ARMING, RunState.RUNNING, RunState.PAUSED}),
+                       RunState.ABORTED),
+}
+"""Request -> (the states that accept it, the state it leads to)."""
+
+RESUME_CANCELS_PAUSE = frozenset({RunState.ARMING, RunState.RUNNING})
+"""A resume before a requested pause took effect cancels the pause (the run stays in its state)."""
+
+
+def check_request(current: RunState, request: RunRequest, pause_pending: bool = False) -> RunState:
+    """The state ``request`` leads to from ``current`` (``current`` itself for a resume that cancels a
+    pending pause); ``InvalidTransition`` where the table refuses it."""
+    accepted, target = REQUESTS[request]
+    if request is RunRequest.RESUME and pause_pending and current in RESUME_CANCELS_PAUSE:
+        return current
+    if current not in accepted:
+        raise InvalidTransition(current, target)
+    return target
+
+
 def check_transition(current: RunState, target: RunState) -> None:
     if target not in TRANSITIONS[current]:
         raise InvalidTransition(current, target)
@@ -59,6 +94,10 @@ class RunStateMachine:
         check_transition(self.state, target)
         previous, self.state = self.state, target
         return previous
+
+    def accept(self, request: RunRequest, pause_pending: bool = False) -> RunState:
+        """Check ``request`` against the table (``check_request``); the state it leads to."""
+        return check_request(self.state, request, pause_pending)
 
     @property
     def terminal(self) -> bool:

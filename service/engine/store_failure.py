@@ -14,7 +14,10 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from typing import Any
+
+from service.engine.live import LiveHub
+from service.engine.ports import RigPort
+from service.engine.run import ActiveRun
 
 log = logging.getLogger(__name__)
 
@@ -22,9 +25,9 @@ FAULT_CODE = "STORAGE_WRITE"
 
 
 class StoreFailureHandler:
-    """``handler(error)`` for one run; ``run`` is the engine's ``ActiveRun``, ``hub`` its ``LiveHub``."""
+    """``handler(error)`` for one run."""
 
-    def __init__(self, run: Any, rig: Any, hub: Any) -> None:
+    def __init__(self, run: ActiveRun, rig: RigPort, hub: LiveHub) -> None:
         self._run = run
         self._rig = rig
         self._hub = hub

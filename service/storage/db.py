@@ -275,3 +275,10 @@ class Database:
             self.update_run(row["id"], state="interrupted", reason="service stopped during the run",
                             stopped_at=time.time())
         return [row["id"] for row in rows]
+
+    def mark_queued_runs_interrupted(self, reason: str, stopped_at: float) -> list[str]:
+        """At start-up: runs still ``queued`` by a stopped service become ``interrupted`` (``reason``)."""
+        rows = self.query("SELECT id FROM runs WHERE state = 'queued'")
+        for row in rows:
+            self.update_run(row["id"], state="interrupted", reason=reason, stopped_at=stopped_at)
+        return [row["id"] for row in rows]

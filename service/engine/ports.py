@@ -1,0 +1,69 @@
+"""What the run engine needs from outside: the rig (``RigPort``) and time (``Clock``).
+
+``rig.rig.Rig`` implements ``RigPort`` as it is; a test fake implements the same methods. The
+engine reads time only through its ``Clock``: ``RealClock`` in the service, a fake clock in the
+step-logic tests (its ``wait``/``sleep`` advance a simulated time instead of blocking).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable, Mapping
+from typing import Protocol
+
+import can
+
+from rig.config import RigLimits
+from rig.records import Fault, RigStatus, Sample
+
+
+class RigPort(Protocol):
+    """The part of ``rig.rig.Rig`` the run engine uses (SI units; see ARCHITECTURE.md)."""
+
+    def add_sample_listener(self, cb: Callable[[Sample], None]) -> None: ...
+    def add_fault_listener(self, cb: Callable[[Fault], None]) -> None: ...
+    def add_frame_listener(self, listener: can.Listener) -> None: ...
+    def flush_frame_listeners(self, timeout_s: float = 1.0) -> bool: ...
+    def enable_hydraulics(self) -> None: ...
+    def configure_sampling(self, sample_rate_hz: float) -> None: ...
+    def set_voltage(self, voltage_v: float) -> None: ...
+    def wait_voltage_settled(self, tolerance_v: float = 0.5, timeout_s: float = 5.0) -> float: ...
+    @property
+    def last_measured_voltage_v(self) -> float: ...
+    def start_sine(self, amplitude_m: float, frequency_hz: float, offset_m: float = 0.0, cycles: int = 0) -> None: ...
+    def hold(self) -> None: ...
+    def estop(self, reason: str) -> None: ...
+    def safe_state(self, reason: str) -> None: ...
+    def status(self) -> RigStatus: ...
+    def reset_faults(self) -> None: ...
+    @property
+    def limits(self) -> RigLimits: ...
+    def config_snapshot(self) -> Mapping[str, object]: ...
+
+
+class Clock(Protocol):
+    """Time as the engine sees it: ``monotonic`` for deadlines (s), ``time`` for records (Unix s)."""
+
+    def monotonic(self) -> float: ...
+    def time(self) -> float: ...
+    def sleep(self, duration_s: float) -> None: ...
+    def wait(self, event: threading.Event, timeout_s: float) -> bool:
+        """Wait up to ``timeout_s`` for ``event``; True if it is set."""
+        ...
+
+
+class RealClock:
+    """The host's clocks: ``time.monotonic``, ``time.time``, real sleeps and event waits."""
+
+    def monotonic(self) -> float:
+        return time.monotonic()
+
+    def time(self) -> float:
+        return time.time()
+
+    def sleep(self, duration_s: float) -> None:
+        time.sleep(duration_s)
+
+    def wait(self, event: threading.Event, timeout_s: float) -> bool:
+        return event.wait(timeout_s)

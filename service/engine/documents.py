@@ -12,11 +12,10 @@ import threading
 import time
 import uuid
 from collections.abc import Callable
-from typing import Any
 
 log = logging.getLogger(__name__)
 
-Subscriber = Callable[[str, dict[str, Any]], None]
+Subscriber = Callable[[str, dict[str, object]], None]
 
 SAMPLE_DATA_KEYS = {
     "time_s": {"dtype": "number", "units": "s", "source": "rig sample_counter / sample_rate_hz"},
@@ -46,7 +45,7 @@ class DocumentRouter:
     def subscribe(self, subscriber: Subscriber) -> None:
         self._subscribers.append(subscriber)
 
-    def emit(self, name: str, doc: dict[str, Any]) -> dict[str, Any]:
+    def emit(self, name: str, doc: dict[str, object]) -> dict[str, object]:
         doc.setdefault("uid", new_uid())
         doc.setdefault("time", time.time())
         if name == "start":

@@ -8,7 +8,7 @@ from __future__ import annotations
 import asyncio
 import json
 import threading
-from typing import Any
+from collections.abc import Callable
 
 
 class LiveSubscription:
@@ -44,7 +44,7 @@ class LiveHub:
             if subscription in self._subscriptions:
                 self._subscriptions.remove(subscription)
 
-    def publish(self, event: str, data: dict[str, Any]) -> None:
+    def publish(self, event: str, data: dict[str, object]) -> None:
         payload = json.dumps(data, default=str)
         run_id = data.get("run_id")
         with self._lock:
@@ -57,10 +57,10 @@ class LiveHub:
             except RuntimeError:  # loop closed
                 self.unsubscribe(subscription)
 
-    def document_subscriber(self, run_id: str):
+    def document_subscriber(self, run_id: str) -> Callable[[str, dict[str, object]], None]:
         """A run-document subscriber forwarding every document as an SSE event."""
 
-        def forward(name: str, doc: dict[str, Any]) -> None:
+        def forward(name: str, doc: dict[str, object]) -> None:
             self.publish(f"document.{name}", {"run_id": run_id, **doc})
 
         return forward

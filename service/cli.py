@@ -6,12 +6,12 @@ from __future__ import annotations
 import argparse
 import os
 import signal
-import sqlite3
 import sys
 import time
 from pathlib import Path
 
-from service.storage.db import ROLES
+from service.storage.sql_access import AlreadyExists
+from service.storage.users import ROLES
 
 
 def _settings(args: argparse.Namespace):
@@ -106,7 +106,7 @@ def _users_add(db, args: argparse.Namespace, database: Path) -> int:
     expires_at_s = _expires_at_s(args)
     try:
         token = db.add_user(args.name, args.role, expires_at_s)
-    except sqlite3.IntegrityError:
+    except AlreadyExists:
         print(f"pzdrig users add: user '{args.name}' already exists in {database}", file=sys.stderr)
         return 1
     print(f"user '{args.name}' (role {args.role}) added to {database}; token ({_expiry_text(expires_at_s)}), "
@@ -133,7 +133,7 @@ def _users_token(db, args: argparse.Namespace, database: Path) -> int:
 
 
 def _users_tokens(db, args: argparse.Namespace, database: Path) -> int:
-    from service.storage.db import token_active
+    from service.storage.users import token_active
 
     for row in db.tokens(args.name):
         state = "active" if token_active(row) else ("revoked" if row["revoked"] else "expired")

@@ -14,6 +14,7 @@ from typing import Any
 from pzdrig import __version__
 from service.engine.engine import RunEngine
 from service.engine.live import LiveHub
+from service.jobs.runner import JobRunner
 from service.sequences import RigEnvelope, Sequence, check_against_rig, link_sample_rate_limit_hz
 from service.settings import Settings
 from service.storage.db import Database
@@ -55,6 +56,8 @@ class Service:
         self.settings.runs_dir.mkdir(parents=True, exist_ok=True)
         self.db = Database(settings.database_path)
         self.hub = LiveHub()
+        self.jobs = JobRunner(self.db, settings.job_workers, settings.job_queue_limit, settings.job_stop_wait_s)
+        self.failed_jobs: list[str] = []  # left queued/running by the last process, failed at start
         self.sim = sim
         self.rig_config = rig_config
         self.rig = rig
@@ -97,6 +100,7 @@ class Service:
                                 live_rate_hz=self.settings.live_sample_rate_hz,
                                 voltage_settle_timeout_s=self.settings.voltage_settle_timeout_s)
         self.interrupted_runs = self.engine.start()
+        self.failed_jobs = self.jobs.start()
         if self.db.user_count() == 0:
             self.bootstrap_token = self.db.add_user("admin", "admin")
         gc.freeze()  # objects made while connecting; no full collection with the heartbeat running
@@ -113,9 +117,12 @@ class Service:
             try:
                 self.rig.close()
             finally:
-                if self.sim is not None:
-                    self.sim.stop()
-                self.db.close()
+                try:
+                    self.jobs.stop()  # after the rig is safe: a job may take stop_wait_s to notice
+                finally:
+                    if self.sim is not None:
+                        self.sim.stop()
+                    self.db.close()
 
     # sequence checks ---------------------------------------------------------------------------
     def envelope(self) -> RigEnvelope:

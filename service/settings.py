@@ -57,6 +57,11 @@ class Settings(BaseSettings):
                                                       "default <data_dir>/import")
     audit_body_max_bytes: int = Field(4096, ge=0, le=1_000_000, description="Request body kept per audit entry")
     upload_max_bytes: int = Field(256 * 2**20, ge=1, description="Largest file of POST /identifications/upload")
+    # background jobs (identifications, validations): service/README.md, "Jobs"
+    job_workers: int = Field(1, ge=1, le=64, description="Jobs run at the same time (worker threads)")
+    job_queue_limit: int = Field(16, ge=1, le=10000, description="Jobs waiting for a worker; one more is a 503")
+    job_stop_wait_s: float = Field(5.0, ge=0.0, le=600.0, description="How long a stopping service waits for "
+                                                                      "running jobs to stop, s")
 
     @classmethod
     def settings_customise_sources(

@@ -15,6 +15,7 @@ from __future__ import annotations
 import ast
 import graphlib
 import importlib
+import re
 import textwrap
 from dataclasses import dataclass
 from functools import cached_property
@@ -276,3 +277,49 @@ def test_checker_finds_private_reads_and_cycles(tmp_path):
     assert project.imports_of(project.modules["pkg.a"]) == {"pkg.b"}
     assert project.cycles() in (
         [["pkg.a", "pkg.b", "pkg.a"]], [["pkg.b", "pkg.a", "pkg.b"]])
+
+
+# -- SQL lives in service/storage/ only ------------------------------------------------------------
+
+SQL_STATEMENT = re.compile(
+    r"\bSELECT\b[\s\S]+?\bFROM\b|\bINSERT\s+(?:OR\s+\w+\s+)?INTO\b|\bUPDATE\s+\w+\s+SET\b|\bDELETE\s+FROM\b"
+    r"|\b(?:CREATE|ALTER|DROP)\s+(?:TABLE|INDEX|VIEW)\b|\bPRAGMA\s+\w+|\bBEGIN\s+(?:IMMEDIATE|EXCLUSIVE)\b",
+    re.IGNORECASE)
+
+
+def sql_strings(tree: ast.AST) -> list[tuple[int, str]]:
+    """(line, text) of every string constant (f-string parts included) that reads as an SQL statement."""
+    found = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.JoinedStr):  # f"UPDATE {table} SET ...": the constant parts around a placeholder
+            text = "".join(v.value if isinstance(v, ast.Constant) else "x" for v in node.values)
+        elif isinstance(node, ast.Constant) and isinstance(node.value, str):
+            text = node.value
+        else:
+            continue
+        if SQL_STATEMENT.search(text):
+            found.append((node.lineno, text))
+    return sorted(set(found))
+
+
+def test_no_sql_outside_service_storage():
+    """Every SQL statement of the service is in service/storage/ (AST scan of its string constants)."""
+    hits = [f"{m.path.relative_to(ROOT)}:{line}: {text[:60]!r}" for m in PROJECT.modules.values()
+            if m.name.startswith("service.") and not m.name.startswith("service.storage")
+            for line, text in sql_strings(PROJECT.tree(m))]
+    assert hits == [], "SQL outside service/storage/:\n" + "\n".join(hits)
+
+
+def test_sql_checker_finds_statements_in_strings_and_f_strings():
+    tree = ast.parse(textwrap.dedent('''
+        """Docstring: select the steps to show."""
+        a = "SELECT id FROM runs"
+        b = f"UPDATE {table} SET state = ?"
+        c = ("insert into dampers (id) "
+             "VALUES (?)")
+        d = "delete from audit"
+        e = "PRAGMA journal_mode"
+        f = "an update of the set, a selection"
+        g = "INSERT OR REPLACE INTO steps"
+        '''))
+    assert [line for line, _ in sql_strings(tree)] == [3, 4, 5, 7, 8, 10]

@@ -106,7 +106,7 @@ class AuditMiddleware:
         try:
             request = request_record(scope.get("query_string", b""), content_type, body, size_bytes,
                                      self.max_body_bytes)
-            self.service.db.audit(principal.name if principal else None, principal.role if principal else None,
+            self.service.db.add_audit_entry(principal.name if principal else None, principal.role if principal else None,
                                   scope["method"], scope["path"], status, state.get("audit_detail", ""), request)
         except Exception:  # the database is closed during shutdown
             log.warning("audit entry for %s %s (%s) not written", scope["method"], scope["path"], status,

@@ -14,8 +14,9 @@ from dataclasses import dataclass
 from fastapi import Depends, HTTPException, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
+from service.api.deps import DatabaseDep
 from service.api.sign_in_limit import SignInLimiter
-from service.storage.db import ROLES, token_active
+from service.storage.users import ROLES, token_active
 
 bearer = HTTPBearer(auto_error=False, description="token from `pzdrig users add NAME --role ROLE`")
 
@@ -53,7 +54,7 @@ def require(role: str, never_blocked: bool = False):
     if role not in ROLES:
         raise ValueError(f"unknown role {role!r}")
 
-    def dependency(request: Request,
+    def dependency(request: Request, db: DatabaseDep,
                    credentials: HTTPAuthorizationCredentials | None = Depends(bearer)) -> Principal:
         if credentials is None or not credentials.credentials:
             raise HTTPException(401, "missing bearer token: send 'Authorization: Bearer <token>'",
@@ -63,7 +64,7 @@ def require(role: str, never_blocked: bool = False):
         retry_after_s = limiter.retry_after_s(client)
         if retry_after_s and not never_blocked:
             raise _too_many(limiter, retry_after_s)
-        record = request.app.state.service.db.token_record(credentials.credentials)
+        record = db.token_record(credentials.credentials)
         if record is None or not token_active(record):
             limiter.failed(client)
             if retry_after_s:

@@ -8,7 +8,9 @@ from fastapi import APIRouter, Depends, HTTPException, Query, Request
 from fastapi.responses import StreamingResponse
 
 from service.api import auth
+from service.api.deps import ServiceDep
 from service.api.params import RunId
+from service.runtime import Service
 
 router = APIRouter(tags=["events"])
 KEEPALIVE_S = 10.0
@@ -17,10 +19,9 @@ TOKEN_CHECK_S = 1.0
 TOKEN_ENDED = 'event: auth\ndata: {"error": "unauthorized", "detail": "token revoked or expired"}\n\n'
 
 
-def _stream(request: Request, run_id: str | None, max_seconds: float | None,
+def _stream(request: Request, service: Service, run_id: str | None, max_seconds: float | None,
             principal: auth.Principal) -> StreamingResponse:
-    hub = request.app.state.service.hub
-    db = request.app.state.service.db
+    hub, db = service.hub, service.db
     subscription = hub.subscribe(run_id)
     loop = asyncio.get_running_loop()
     deadline = None if max_seconds is None else loop.time() + max_seconds
@@ -53,17 +54,17 @@ def _stream(request: Request, run_id: str | None, max_seconds: float | None,
 
 
 @router.get("/events", response_class=StreamingResponse)
-async def all_events(request: Request, max_seconds: float | None = Query(None, gt=0, le=86400),
+async def all_events(request: Request, service: ServiceDep, max_seconds: float | None = Query(None, gt=0, le=86400),
                      principal: auth.Principal = Depends(auth.viewer)) -> StreamingResponse:
     """Every live event (text/event-stream); ``max_seconds`` closes the stream after that long; a revoked
     or expired token ends it with an ``auth`` event."""
-    return _stream(request, None, max_seconds, principal)
+    return _stream(request, service, None, max_seconds, principal)
 
 
 @router.get("/runs/{run_id}/events", response_class=StreamingResponse)
-async def run_events(run_id: RunId, request: Request, max_seconds: float | None = Query(None, gt=0, le=86400),
+async def run_events(run_id: RunId, request: Request, service: ServiceDep, max_seconds: float | None = Query(None, gt=0, le=86400),
                      principal: auth.Principal = Depends(auth.viewer)) -> StreamingResponse:
     """Live events of one run (text/event-stream)."""
-    if request.app.state.service.db.get_run(run_id) is None:
+    if service.db.get_run(run_id) is None:
         raise HTTPException(404, f"run '{run_id}' not found")
-    return _stream(request, run_id, max_seconds, principal)
+    return _stream(request, service, run_id, max_seconds, principal)

@@ -9,6 +9,7 @@ from typing import Any
 from fastapi import APIRouter, Depends, Request
 
 from service.api import auth
+from service.api.deps import ServiceDep
 from service.api.models import EstopRequest
 from service.jsonable import jsonable
 
@@ -20,10 +21,9 @@ def _finite(value: Any) -> Any:
 
 
 @router.get("/rig/status")
-def rig_status(request: Request, _: auth.Principal = Depends(auth.viewer)) -> dict[str, Any]:
+def rig_status(service: ServiceDep, _: auth.Principal = Depends(auth.viewer)) -> dict[str, Any]:
     """Latest RIG_STATUS (SI), amplifier voltage (the rig's cached poll, with its age), e-stop latch,
     active run, CAN link health, recent faults. No serial or CAN I/O."""
-    service = request.app.state.service
     engine = service.engine
     status: dict[str, Any] = {}
     try:
@@ -46,18 +46,18 @@ def rig_status(request: Request, _: auth.Principal = Depends(auth.viewer)) -> di
 
 
 @router.post("/rig/estop", status_code=202)
-def estop(request: Request, body: EstopRequest | None = None,
+def estop(request: Request, service: ServiceDep, body: EstopRequest | None = None,
           principal: auth.Principal = Depends(auth.estop_any_role)) -> dict[str, Any]:
     """Emergency stop: sent to the rig at once from this request thread, bypassing the run queue."""
     reason = f"{(body or EstopRequest()).reason} (by {principal.name})"
-    run_id = request.app.state.service.engine.estop(reason)
+    run_id = service.engine.estop(reason)
     request.state.audit_detail = reason
     return {"estop": True, "reason": reason, "aborted_run_id": run_id}
 
 
 @router.post("/rig/reset")
-def reset(request: Request, _: auth.Principal = Depends(auth.operator)) -> dict[str, Any]:
+def reset(service: ServiceDep, _: auth.Principal = Depends(auth.operator)) -> dict[str, Any]:
     """Clear the e-stop latch and latched rig faults (queued runs may then start)."""
-    engine = request.app.state.service.engine
+    engine = service.engine
     engine.reset()
     return {"estop_latched": engine.estop_latched}

@@ -13,6 +13,7 @@ from starlette.background import BackgroundTask
 
 from service import exports, plots
 from service.api import auth
+from service.api.deps import ServiceDep
 from service.api.errors import SequenceLimitErrors
 from service.api.models import AbortRequest, RunRequest
 from service.api.params import LoopKind, RunId, StepFilter
@@ -21,10 +22,6 @@ from service.sequences import Sequence
 from service.storage.run_store import read_run_json, run_dir
 
 router = APIRouter(tags=["runs"])
-
-
-def service_of(request: Request) -> Service:
-    return request.app.state.service
 
 
 def run_view(service: Service, run_id: str) -> dict[str, Any]:
@@ -54,13 +51,13 @@ def existing_run_dir(service: Service, run_id: str) -> Path:
 
 
 @router.post("/runs", status_code=202, response_model=None)
-def start_run(body: RunRequest, request: Request, principal: auth.Principal = Depends(auth.operator)) -> JSONResponse:
+def start_run(body: RunRequest, request: Request, service: ServiceDep,
+              principal: auth.Principal = Depends(auth.operator)) -> JSONResponse:
     """Queue a run of an inline sequence or a stored one; answers 202 with the run id."""
-    service = service_of(request)
     if body.sequence is not None:
         sequence, prefix = body.sequence, "sequence"
     else:
-        row = service.db.query_one("SELECT body FROM sequences WHERE id = ?", (body.sequence_id,))
+        row = service.db.sequence(body.sequence_id)
         if row is None:
             raise HTTPException(404, f"sequence_id {body.sequence_id} not found")
         sequence, prefix = Sequence.model_validate_json(row["body"]), f"sequence_id={body.sequence_id}"
@@ -75,20 +72,18 @@ def start_run(body: RunRequest, request: Request, principal: auth.Principal = De
 
 
 @router.get("/runs")
-def list_runs(request: Request, limit: int = Query(100, ge=1, le=1000),
+def list_runs(service: ServiceDep, limit: int = Query(100, ge=1, le=1000),
               _: auth.Principal = Depends(auth.viewer)) -> list[dict[str, Any]]:
-    service = service_of(request)
     return [run_view(service, row["id"]) for row in service.db.list_runs(limit)]
 
 
 @router.get("/runs/{run_id}")
-def get_run(run_id: RunId, request: Request, _: auth.Principal = Depends(auth.viewer)) -> dict[str, Any]:
+def get_run(run_id: RunId, service: ServiceDep, _: auth.Principal = Depends(auth.viewer)) -> dict[str, Any]:
     """State, current step and progress (0..1) of a run."""
-    return run_view(service_of(request), run_id)
+    return run_view(service, run_id)
 
 
-def _action(request: Request, run_id: str, action: str, **kwargs: Any) -> dict[str, Any]:
-    service = service_of(request)
+def _action(request: Request, service: Service, run_id: str, action: str, **kwargs: Any) -> dict[str, Any]:
     if service.db.get_run(run_id) is None:
         raise HTTPException(404, f"run '{run_id}' not found")
     getattr(service.engine, action)(run_id, **kwargs)
@@ -97,32 +92,35 @@ def _action(request: Request, run_id: str, action: str, **kwargs: Any) -> dict[s
 
 
 @router.post("/runs/{run_id}/pause", status_code=202)
-def pause_run(run_id: RunId, request: Request, _: auth.Principal = Depends(auth.operator)) -> dict[str, Any]:
+def pause_run(run_id: RunId, request: Request, service: ServiceDep,
+              _: auth.Principal = Depends(auth.operator)) -> dict[str, Any]:
     """Pause at the next step boundary."""
-    return _action(request, run_id, "pause")
+    return _action(request, service, run_id, "pause")
 
 
 @router.post("/runs/{run_id}/hold", status_code=202)
-def hold_run(run_id: RunId, request: Request, _: auth.Principal = Depends(auth.operator)) -> dict[str, Any]:
+def hold_run(run_id: RunId, request: Request, service: ServiceDep,
+             _: auth.Principal = Depends(auth.operator)) -> dict[str, Any]:
     """Hold the actuator now; the interrupted step is discarded and repeated on resume."""
-    return _action(request, run_id, "hold")
+    return _action(request, service, run_id, "hold")
 
 
 @router.post("/runs/{run_id}/resume", status_code=202)
-def resume_run(run_id: RunId, request: Request, _: auth.Principal = Depends(auth.operator)) -> dict[str, Any]:
-    return _action(request, run_id, "resume")
+def resume_run(run_id: RunId, request: Request, service: ServiceDep,
+               _: auth.Principal = Depends(auth.operator)) -> dict[str, Any]:
+    return _action(request, service, run_id, "resume")
 
 
 @router.post("/runs/{run_id}/abort", status_code=202)
-def abort_run(run_id: RunId, request: Request, body: AbortRequest | None = None,
+def abort_run(run_id: RunId, request: Request, service: ServiceDep, body: AbortRequest | None = None,
               _: auth.Principal = Depends(auth.operator)) -> dict[str, Any]:
-    return _action(request, run_id, "abort", reason=(body or AbortRequest()).reason)
+    return _action(request, service, run_id, "abort", reason=(body or AbortRequest()).reason)
 
 
 @router.get("/runs/{run_id}/documents")
-def run_documents(run_id: RunId, request: Request, _: auth.Principal = Depends(auth.viewer)) -> dict[str, Any]:
+def run_documents(run_id: RunId, service: ServiceDep, _: auth.Principal = Depends(auth.viewer)) -> dict[str, Any]:
     """The run's bluesky-style documents (run.json)."""
-    directory = existing_run_dir(service_of(request), run_id)
+    directory = existing_run_dir(service, run_id)
     try:
         return read_run_json(directory)
     except (FileNotFoundError, json.JSONDecodeError) as exc:
@@ -130,28 +128,28 @@ def run_documents(run_id: RunId, request: Request, _: auth.Principal = Depends(a
 
 
 @router.get("/runs/{run_id}/summary")
-def run_summary(run_id: RunId, request: Request, _: auth.Principal = Depends(auth.viewer)) -> list[dict[str, Any]]:
+def run_summary(run_id: RunId, service: ServiceDep, _: auth.Principal = Depends(auth.viewer)) -> list[dict[str, Any]]:
     """Per step: samples, mean voltage, dissipated energy (J), peaks."""
-    return exports.loop_summary(exports.export_table(existing_run_dir(service_of(request), run_id)))
+    return exports.loop_summary(exports.export_table(existing_run_dir(service, run_id)))
 
 
 @router.get("/runs/{run_id}/data.csv", response_class=StreamingResponse)
-def export_csv(run_id: RunId, request: Request, _: auth.Principal = Depends(auth.viewer)) -> StreamingResponse:
-    directory = existing_run_dir(service_of(request), run_id)
+def export_csv(run_id: RunId, service: ServiceDep, _: auth.Principal = Depends(auth.viewer)) -> StreamingResponse:
+    directory = existing_run_dir(service, run_id)
     return StreamingResponse(exports.iter_csv(directory), media_type="text/csv",
                              headers={"Content-Disposition": f'attachment; filename="{run_id}.csv"'})
 
 
 @router.get("/runs/{run_id}/data.parquet", response_class=Response)
-def export_parquet(run_id: RunId, request: Request, _: auth.Principal = Depends(auth.viewer)) -> Response:
-    directory = existing_run_dir(service_of(request), run_id)
+def export_parquet(run_id: RunId, service: ServiceDep, _: auth.Principal = Depends(auth.viewer)) -> Response:
+    directory = existing_run_dir(service, run_id)
     return Response(exports.parquet_bytes(directory), media_type="application/vnd.apache.parquet",
                     headers={"Content-Disposition": f'attachment; filename="{run_id}.parquet"'})
 
 
 @router.get("/runs/{run_id}/data.mf4", response_class=FileResponse)
-def export_mf4(run_id: RunId, request: Request, _: auth.Principal = Depends(auth.viewer)) -> FileResponse:
-    directory = existing_run_dir(service_of(request), run_id)
+def export_mf4(run_id: RunId, service: ServiceDep, _: auth.Principal = Depends(auth.viewer)) -> FileResponse:
+    directory = existing_run_dir(service, run_id)
     handle = tempfile.NamedTemporaryFile(suffix=".mf4", delete=False)
     handle.close()
     path = exports.write_mf4(directory, Path(handle.name))
@@ -160,10 +158,9 @@ def export_mf4(run_id: RunId, request: Request, _: auth.Principal = Depends(auth
 
 
 @router.get("/runs/{run_id}/plots/loops.png", response_class=Response)
-def loop_plot(run_id: RunId, request: Request, kind: LoopKind = "both",
+def loop_plot(run_id: RunId, service: ServiceDep, kind: LoopKind = "both",
               step: StepFilter = None, _: auth.Principal = Depends(auth.viewer)) -> Response:
     """F-x and/or F-v loops, one curve per step/voltage (PNG)."""
-    service = service_of(request)
     directory = existing_run_dir(service, run_id)
     voltages = {}
     try:
@@ -176,11 +173,11 @@ def loop_plot(run_id: RunId, request: Request, kind: LoopKind = "both",
 
 
 @router.post("/runs/{run_id}/replay", status_code=201)
-def replay(run_id: RunId, request: Request, principal: auth.Principal = Depends(auth.operator)) -> dict[str, Any]:
+def replay(run_id: RunId, request: Request, service: ServiceDep,
+           principal: auth.Principal = Depends(auth.operator)) -> dict[str, Any]:
     """Replay the run's recorded CAN log into a new capture (a new run id)."""
     from service.replay import replay_run
 
-    service = service_of(request)
     existing_run_dir(service, run_id)
     try:
         result = replay_run(service.db, service.settings.runs_dir, run_id, new_run_id(), principal.name,

@@ -12,8 +12,10 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Body, Depends, HTTPException, Path, Request
 
 from service.api import auth
+from service.api.deps import DatabaseDep
 from service.api.models import TokenIn
-from service.storage.db import token_active
+from service.storage.db import Database
+from service.storage.users import token_active
 
 router = APIRouter(tags=["users"])
 USER_NAME_PATTERN = r"^[A-Za-z0-9_.@-]+$"
@@ -35,47 +37,46 @@ def token_view(row: dict[str, Any]) -> dict[str, Any]:
             "active": token_active(row)}
 
 
-def _existing_user(request: Request, name: str) -> None:
-    if not any(user["name"] == name for user in request.app.state.service.db.users()):
+def _existing_user(db: Database, name: str) -> None:
+    if not db.user_exists(name):
         raise HTTPException(404, f"user '{name}' not found")
 
 
 @router.get("/users/{name}/tokens")
-def list_tokens(name: UserName, request: Request, _: auth.Principal = Depends(auth.admin)) -> list[dict[str, Any]]:
+def list_tokens(name: UserName, db: DatabaseDep, _: auth.Principal = Depends(auth.admin)) -> list[dict[str, Any]]:
     """The user's tokens: id, created/expires/revoked times (Unix s), active."""
-    _existing_user(request, name)
-    return [token_view(row) for row in request.app.state.service.db.tokens(name)]
+    _existing_user(db, name)
+    return [token_view(row) for row in db.tokens(name)]
 
 
 @router.post("/users/{name}/tokens", status_code=201)
-def issue_token(name: UserName, request: Request, body: Annotated[TokenIn | None, Body()] = None,
+def issue_token(name: UserName, request: Request, db: DatabaseDep, body: Annotated[TokenIn | None, Body()] = None,
                 _: auth.Principal = Depends(auth.admin)) -> dict[str, Any]:
     """A new token for the user (shown once, stored hashed); ``expires_in_days`` optional."""
     body = body or TokenIn()
-    issued = request.app.state.service.db.issue_token(name, expires_at_s(body.expires_in_days))
+    issued = db.issue_token(name, expires_at_s(body.expires_in_days))
     if issued is None:
         raise HTTPException(404, f"user '{name}' not found")
     token_id, token = issued
     request.state.audit_detail = f"issued token {token_id} for {name}"
-    row = next(row for row in request.app.state.service.db.tokens(name) if row["id"] == token_id)
+    row = next(row for row in db.tokens(name) if row["id"] == token_id)
     return {**token_view(row), "token": token}
 
 
 @router.delete("/users/{name}/tokens")
-def revoke_user_tokens(name: UserName, request: Request,
+def revoke_user_tokens(name: UserName, request: Request, db: DatabaseDep,
                        principal: auth.Principal = Depends(auth.admin)) -> dict[str, Any]:
     """Revoke every active token of the user (at once)."""
-    _existing_user(request, name)
-    count = request.app.state.service.db.revoke_user_tokens(name, by=principal.name)
+    _existing_user(db, name)
+    count = db.revoke_user_tokens(name, by=principal.name)
     request.state.audit_detail = f"revoked {count} token(s) of {name}"
     return {"user": name, "revoked": count}
 
 
 @router.delete("/tokens/{token_id}")
-def revoke_token(token_id: TokenId, request: Request, principal: auth.Principal = Depends(auth.admin)
-                 ) -> dict[str, Any]:
+def revoke_token(token_id: TokenId, request: Request, db: DatabaseDep,
+                 principal: auth.Principal = Depends(auth.admin)) -> dict[str, Any]:
     """Revoke one token by id (at once); 404 if there is no such token or it is already revoked."""
-    db = request.app.state.service.db
     if not db.revoke_token(token_id, by=principal.name):
         raise HTTPException(404, f"no active token with id {token_id}")
     request.state.audit_detail = f"revoked token {token_id}"

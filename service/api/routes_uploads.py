@@ -8,13 +8,15 @@ import re
 import shutil
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Depends, File, Form, Request, UploadFile
+from fastapi import APIRouter, Depends, File, Form, HTTPException, Request, UploadFile
 from fastapi.exceptions import RequestValidationError
 from pydantic import ValidationError
 
 from service.api import auth
+from service.api.deps import ServiceDep
 from service.api.models import IdentificationIn
-from service.api.routes_jobs import job_dir, launch_job, require_identify
+from service.api.routes_jobs import launch_job, require_identify
+from service.jobs.identification import job_dir
 from service.runtime import new_run_id
 from service.sources import SourceError, check_manifest_files
 
@@ -45,6 +47,7 @@ def _store(upload: UploadFile, target: Any, limit_bytes: int, field: str | tuple
 @router.post("/identifications/upload", status_code=202)
 def upload_identification(
     request: Request,
+    service: ServiceDep,
     manifest: Annotated[UploadFile, File(description="dataset manifest (TOML); its [[tests]] files name the "
                                                       "uploaded files")],
     files: Annotated[list[UploadFile], File(description="the data files the manifest names (plain names)")],
@@ -55,7 +58,6 @@ def upload_identification(
 ) -> dict[str, Any]:
     """Start an identification on uploaded files (engineer). File names: letters, digits, ``_ . -``,
     no folders; each file at most ``Settings.upload_max_bytes``. Answers 202 like POST /identifications."""
-    service = request.app.state.service
     require_identify()
     try:
         body = IdentificationIn(sources=[MANIFEST], model=model, damper_id=damper_id, seed=seed)
@@ -69,7 +71,7 @@ def upload_identification(
         if names.index(name) != index:
             raise _refuse(("files", index), f"file name '{name}' is given twice", name)
     job_id = "ident-" + new_run_id()
-    folder = job_dir(request, job_id) / "upload"
+    folder = job_dir(service.data_dir, job_id) / "upload"
     folder.mkdir(parents=True)
     limit = service.settings.upload_max_bytes
     try:
@@ -84,4 +86,8 @@ def upload_identification(
         shutil.rmtree(folder.parent, ignore_errors=True)
         raise
     record = {**json.loads(body.model_dump_json()), "sources": [f"upload:{MANIFEST}"], "uploaded_bytes": sizes}
-    return launch_job(request, job_id, body, [folder / MANIFEST], principal, json.dumps(record))
+    try:
+        return launch_job(request, service, job_id, body, [folder / MANIFEST], principal, json.dumps(record))
+    except HTTPException:  # the job queue is full: no job, no files
+        shutil.rmtree(folder.parent, ignore_errors=True)
+        raise

@@ -50,6 +50,7 @@ REQUIRED = {
     ("GET", "/api/v1/identifications/{job_id}"): "viewer",
     ("GET", "/api/v1/identifications/{job_id}/plots/{name}"): "viewer",
     ("POST", "/api/v1/identifications/{job_id}/accept"): "engineer",
+    ("POST", "/api/v1/identifications/{job_id}/cancel"): "engineer",
     ("POST", "/api/v1/validations"): "engineer",
 }
 PATH_VALUES = {"run_id": "no-such-run", "damper_id": "no-such-damper", "name": "no-such-template",

@@ -123,8 +123,8 @@ def test_accept_refuses_jobs_that_are_not_completed(api) -> None:
     failed = api.post(f"/identifications/{job_id}/accept", role="engineer")
     assert failed.status_code == 409 and "is failed" in failed.json()["detail"]
     # a job still running (its row as the job thread leaves it while it fits)
-    api.service.db.execute("INSERT INTO identifications (id, damper_id, state, request, created_at) "
-                           "VALUES ('ident-20000101T000000-00aaaa', 'pzd-accept-failed', 'running', '{}', 0)")
+    api.service.db.add_identification("ident-20000101T000000-00aaaa", "pzd-accept-failed", "{}", None)
+    assert api.service.db.start_job("identification", "ident-20000101T000000-00aaaa")
     running = api.post("/identifications/ident-20000101T000000-00aaaa/accept", role="admin")
     assert running.status_code == 409 and "is running" in running.json()["detail"]
     assert api.post("/identifications/ident-20000101T000000-000000/accept", role="engineer").status_code == 404

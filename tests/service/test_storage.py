@@ -31,7 +31,7 @@ def test_database_wal_tokens_hashed_and_audit(tmp_path: Path) -> None:
     assert db.user_for_token(token + "x") is None
     with pytest.raises(ValueError, match="role 'root' is not one of viewer, operator, engineer, admin"):
         db.add_user("mallory", "root")
-    db.audit("alice", "operator", "POST", "/api/v1/runs", 202, "run x")
+    db.add_audit_entry("alice", "operator", "POST", "/api/v1/runs", 202, "run x")
     assert db.query_one("SELECT * FROM audit")["path"] == "/api/v1/runs"
 
 

@@ -1,0 +1,1 @@
+"""Background jobs of the service (identifications, validations) on one bounded job runner."""

@@ -20,6 +20,7 @@ import os
 import re
 import threading
 import zlib
+from pathlib import Path
 from typing import Any
 
 import schemathesis
@@ -32,7 +33,7 @@ from service.api.params import (
     SQLITE_INTEGER_MAX,
 )
 
-KNOWN: dict[str, Any] = json.loads(open(os.environ["PZDRIG_FUZZ_IDS"]).read())  # noqa: SIM115
+KNOWN: dict[str, Any] = json.loads(Path(os.environ["PZDRIG_FUZZ_IDS"]).read_text())
 LOG_PATH = os.environ["PZDRIG_FUZZ_LOG"]
 STEP_MAX_S = 1.5
 RUN_ACTIONS = ("/pause", "/hold", "/resume", "/abort")

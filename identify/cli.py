@@ -53,7 +53,7 @@ def _identify(args: argparse.Namespace) -> int:
                                     holdout=holdout, make_plots=args.plots is not None,
                                     input_lag_s=args.input_lag_s)
     except (DataError, ValueError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print("error: " + " ".join(str(exc).splitlines()), file=sys.stderr)  # one line
         return 2
     write_export(result.controller_export, args.out)
     if args.plots:
@@ -97,7 +97,7 @@ def _predict(args: argparse.Namespace) -> int:
         dataset = load_sources([args.manifest], args.data_dir)
         tests = prepare_dataset(dataset)
     except (DataError, ModelFileError, ValueError, KeyError, json.JSONDecodeError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print("error: " + " ".join(str(exc).splitlines()), file=sys.stderr)  # one line
         return 2
     args.out.mkdir(parents=True, exist_ok=True)
     rows = []

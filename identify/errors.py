@@ -13,9 +13,10 @@ class DataError(ValueError):
     def __init__(self, source: str, column: str | None, problem: str) -> None:
         self.source = str(source)
         self.column = column
-        self.problem = problem
+        # one line (a library's multi-line message included), so that the CLI prints one error line
+        self.problem = " ".join(line.strip() for line in str(problem).splitlines() if line.strip())
         where = f"{self.source}" + (f", column '{column}'" if column else "")
-        super().__init__(f"{where}: {problem}")
+        super().__init__(f"{where}: {self.problem}")
 
 
 class ModelFileError(ValueError):

@@ -21,6 +21,7 @@ import threading
 import time
 
 import can
+from can.interfaces import virtual
 
 log = logging.getLogger(__name__)
 HANDSHAKE_GAP_S = 0.1  # the client reads "< ok >" with a bare recv(): keep frames out of that read
@@ -46,6 +47,16 @@ def ascii_to_frame(command: str) -> can.Message | None:
     if len(data) != length or length > 8:
         raise ValueError(f"send: length {length} does not match {len(data)} data bytes")
     return can.Message(arbitration_id=can_id, data=data, is_extended_id=len(parts[1]) > 3)
+
+
+def _listen(bus: can.BusABC, on: bool) -> None:
+    """Add (``on``) or remove a python-can virtual bus's receive queue on its channel: a removed queue
+    gets no copies of other nodes' frames, while the bus can still send."""
+    with virtual.channels_lock:
+        if on and bus.queue not in bus.channel:
+            bus.channel.append(bus.queue)
+        elif not on and bus.queue in bus.channel:
+            bus.channel.remove(bus.queue)
 
 
 class _Session:
@@ -94,14 +105,19 @@ class _Session:
             self.bus = can.Bus(
                 interface="virtual", channel=self.server.bus_channel, receive_own_messages=False
             )
+            _listen(self.bus, False)  # BCM mode: send only, no frame is even queued for this client
             self.sock.sendall(b"< ok >")
-            threading.Thread(target=self._forward, name=f"socketcand-tx-{self.addr[1]}", daemon=True).start()
         elif verb == "rawmode":
             if self.bus is None:
                 self.sock.sendall(b"< error no bus open >")
                 return
-            self.sock.sendall(b"< ok >")
+            if self.raw.is_set():
+                self.sock.sendall(b"< ok >")
+                return
+            _listen(self.bus, True)
             self.raw.set()
+            self.sock.sendall(b"< ok >")
+            threading.Thread(target=self._forward, name=f"socketcand-tx-{self.addr[1]}", daemon=True).start()
         elif verb == "send" and self.bus is not None:
             try:
                 msg = ascii_to_frame(command)
@@ -115,20 +131,13 @@ class _Session:
             self.sock.sendall(b"< echo >")
 
     def _forward(self) -> None:
-        """Drain the session's bus: frames are dropped until ``rawmode`` (BCM mode, no subscriptions),
-        then, after the handshake gap, sent to the client."""
+        time.sleep(HANDSHAKE_GAP_S)
         bus = self.bus
-        forwarding = False
         try:
             while not self.closed.is_set() and bus is not None:
                 msg = bus.recv(0.05)
                 if msg is None:
                     continue
-                if not forwarding:
-                    if not self.raw.is_set():
-                        continue
-                    time.sleep(HANDSHAKE_GAP_S)
-                    forwarding = True
                 chunk = frame_to_ascii(msg)
                 while len(chunk) < SEND_CHUNK_CHARS - 64 and (more := bus.recv(0.0)) is not None:
                     chunk += frame_to_ascii(more)
@@ -147,6 +156,7 @@ class _Session:
         except OSError:
             pass
         if self.bus is not None:
+            _listen(self.bus, True)  # python-can's shutdown removes the queue from the channel
             self.bus.shutdown()
         self.server._forget(self)
 

@@ -202,3 +202,37 @@ def test_sim_socketcand_streams_nothing_to_a_bcm_mode_client(standalone):  # noq
         sock.settimeout(2.0)
         assert sock.recv(64) == b"< ok >"
         assert b"< frame " in sock.recv(4096)  # raw mode streams the bus
+
+
+def test_a_bcm_mode_client_costs_the_sim_no_frame_copies():
+    from can.interfaces import virtual
+
+    from rig.sim.socketcand_server import SocketcandServer
+
+    channel = f"pzdrig-test-bcm-{os.getpid()}"
+    node = can.Bus(interface="virtual", channel=channel)  # the firmware's side of the bus
+    server = SocketcandServer(channel, "127.0.0.1", 0).start()
+    try:
+        with socket.create_connection((server.host, server.port), timeout=5) as sock:
+            assert sock.recv(64) == b"< hi >"
+            sock.sendall(b"< open can0 >")
+            assert sock.recv(64) == b"< ok >"
+            wait_until(lambda: server.client_count == 1, 2.0, "session")
+            assert len(virtual.channels[channel]) == 1  # only the node's queue: nothing is copied for the client
+            sock.sendall(b"< send 100 2 7 1 >")
+            frame = node.recv(2.0)
+            assert frame is not None and frame.arbitration_id == 0x100 and bytes(frame.data) == b"\x07\x01"
+            sock.sendall(b"< rawmode >")
+            assert sock.recv(64) == b"< ok >"
+            assert len(virtual.channels[channel]) == 2  # raw mode: the client's queue receives the bus
+        wait_until(lambda: server.client_count == 0, 2.0, "session closed")  # (and its bus shut down cleanly)
+        assert len(virtual.channels[channel]) == 1
+        with socket.create_connection((server.host, server.port), timeout=5) as sock:  # a BCM client leaving
+            assert sock.recv(64) == b"< hi >"
+            sock.sendall(b"< open can0 >")
+            assert sock.recv(64) == b"< ok >"
+        wait_until(lambda: server.client_count == 0, 2.0, "BCM session closed")
+        assert len(virtual.channels[channel]) == 1
+    finally:
+        server.stop()
+        node.shutdown()

@@ -117,6 +117,9 @@ def percentile(values: list[float], q: float) -> float:
 
 
 def add_rt_priority_options(parser) -> None:
+    """``--sim-rt-priority``, ``--serve-rt-priority`` (default off). Measured at load average 10: with
+    both on, 3 soak attempts still failed within 0.6-2.5 min (twice AMPLIFIER_LOST: a SCHED_FIFO
+    process that keeps a CPU busy also holds off the kernel's normally scheduled pty work)."""
     parser.add_argument("--sim-rt-priority", type=int, default=0,
                         help="run the simulated rig under SCHED_FIFO at this priority (0 = normal; needs root or "
                              "ulimit -r): on a shared machine, as its own controller hardware would be")

@@ -3,10 +3,11 @@ over socketcand + pty, one 5 kHz capture.
 
 Measures GET /api/v1/runs/{id} latency at 50 requests/s during the capture (p50/p99), end-to-end
 dropped samples (expected rate x duration vs recorded, counter gaps) and the service's RSS over
-the capture, then POST /rig/estop round trips on running captures. Goals: p99 <= 20 ms, 0 dropped,
-RSS flat.
+the capture, the longest heartbeat interval (sent by the heartbeat process, ``can_link.heartbeat_mode``)
+and the load average, then POST /rig/estop round trips on running captures. Goals: p99 <= 20 ms,
+0 dropped, RSS flat, heartbeat <= 40 ms.
 
-    python bench/service.py [--minutes 10] [--rate-hz 5000] [--request-rate 50]
+    python bench/service.py [--minutes 10] [--rate-hz 5000] [--request-rate 50] [--sim-rt-priority N]
 
 Prints figures, ends with one JSON line.
 """

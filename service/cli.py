@@ -51,6 +51,8 @@ def serve(args: argparse.Namespace) -> int:
     print(f"rig: {'in-process simulated rig' if service.sim is not None else 'hardware from configuration'}")
     if service.interrupted_runs:
         print(f"runs marked interrupted after an unclean stop: {', '.join(service.interrupted_runs)}")
+    if service.failed_jobs:
+        print(f"jobs marked failed after an unclean stop: {', '.join(service.failed_jobs)}")
     if service.bootstrap_token:
         print(f"no users yet: created user 'admin' (role admin); its token, shown only this once:\n"
               f"  {service.bootstrap_token}")

@@ -110,6 +110,7 @@ class Service:
         if not self.started:
             return
         self.started = False
+        self.jobs.request_stop()
         try:
             if self.engine is not None:
                 self.engine.shutdown()
@@ -118,7 +119,7 @@ class Service:
                 self.rig.close()
             finally:
                 try:
-                    self.jobs.stop()  # after the rig is safe: a job may take stop_wait_s to notice
+                    self.jobs.stop()  # waited for after the rig is safe: a job may take stop_wait_s
                 finally:
                     if self.sim is not None:
                         self.sim.stop()

@@ -104,13 +104,14 @@ def cancel_identification(job_id: JobId, request: Request, jobs: JobsDep,
                           principal: auth.Principal = Depends(auth.engineer)) -> dict[str, Any]:
     """Cancel an identification: a queued one is ``cancelled`` at once; a running one stops at its next
     progress report (state ``running`` with ``cancel_requested`` until then). 409 for a finished job."""
-    state = jobs.cancel("identification", job_id, principal.name)
-    if state is None:
+    found = jobs.cancel("identification", job_id, principal.name)
+    if found is None:
         raise HTTPException(404, f"identification '{job_id}' not found")
-    if state not in ("cancelled", "running"):
-        raise HTTPException(409, f"identification '{job_id}' is {state}: only a queued or running "
+    if found not in ("queued", "running"):
+        raise HTTPException(409, f"identification '{job_id}' is {found}: only a queued or running "
                                  f"identification can be cancelled")
-    request.state.audit_detail = f"cancel identification {job_id} ({state})"
+    state = "cancelled" if found == "queued" else "running"
+    request.state.audit_detail = f"cancel identification {job_id} (was {found})"
     return {"id": job_id, "state": state, "cancel_requested": True}
 
 

@@ -127,10 +127,11 @@ class JobRunner:
         return job.future
 
     def cancel(self, kind: str, job_id: str, by: str | None) -> str | None:
-        """Request a job's cancellation (``service.storage.jobs.JobStore.request_job_cancel``): its state
-        afterwards (``cancelled`` for a queued one, ``running`` while a running one stops), None if unknown."""
+        """Request a job's cancellation (``service.storage.jobs.JobStore.request_job_cancel``): the state it
+        was found in (``queued``: now cancelled; ``running``: stops at its next progress report; a final state:
+        nothing done), None if unknown."""
         state = self.db.request_job_cancel(kind, job_id, by)
-        if state == "cancelled":
+        if state == "queued":
             with self.lock:
                 job = self.waiting.pop(job_id, None)
             if job is not None:
@@ -147,8 +148,11 @@ class JobRunner:
             if job is None:
                 return
             with self.lock:
-                taken = self.waiting.pop(job.job_id, None) is not None and not self.stopping
-            if not taken:  # cancelled while queued, or the service stops: stop() fails it
+                queued, stopping = self.waiting.pop(job.job_id, None) is not None, self.stopping
+            if not queued:  # cancelled while queued (its Future is cancelled)
+                continue
+            if stopping:  # the service stops: stop() fails its row
+                job.future.set_exception(JobCancelled("service stopped"))
                 continue
             try:
                 self.run_job(job)
@@ -175,9 +179,15 @@ class JobRunner:
             self.db.finish_job(job.kind, job.job_id, "completed", **output.columns)
             job.future.set_result(output.value)
 
+    def request_stop(self) -> None:
+        """Take no more jobs and ask the running ones to stop (their next progress report raises JobCancelled);
+        does not wait."""
+        with self.lock:
+            self.stopping = True
+
     def stop(self) -> list[str]:
-        """Stop taking jobs, ask running ones to stop (their next progress report raises JobCancelled), wait
-        ``stop_wait_s`` for the workers, and fail what is left unfinished in the database (its ids)."""
+        """``request_stop``, wait ``stop_wait_s`` for the workers, and fail what is left unfinished in the
+        database (its ids)."""
         with self.lock:
             if not self.running:
                 return []

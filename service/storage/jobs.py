@@ -106,7 +106,8 @@ class JobStore(SqlAccess):
 
     def request_job_cancel(self, kind: str, job_id: str, by: str | None) -> str | None:
         """Cancel a job: a queued one is ``cancelled`` at once, a running one is flagged (its worker stops it
-        at its next progress report). The job's state afterwards; None for an unknown job."""
+        at its next progress report), a finished one is left alone. The state it was found in; None for an
+        unknown job."""
         table, now = table_of(kind), time.time()
         with self.transaction() as conn:
             row = conn.execute(f"SELECT state FROM {table} WHERE id = ?", (job_id,)).fetchone()
@@ -116,7 +117,6 @@ class JobStore(SqlAccess):
                 conn.execute(f"UPDATE {table} SET state = 'cancelled', error = ?, finished_at = ?, "
                              "cancel_requested_at = ?, cancel_requested_by = ? WHERE id = ?",
                              (f"cancelled by {by} before it started", now, now, by, job_id))
-                return "cancelled"
             if row["state"] == "running":
                 conn.execute(f"UPDATE {table} SET cancel_requested_at = COALESCE(cancel_requested_at, ?), "
                              "cancel_requested_by = COALESCE(cancel_requested_by, ?) WHERE id = ?", (now, by, job_id))

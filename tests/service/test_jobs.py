@@ -75,6 +75,11 @@ def test_identification_job_export_and_validation(api) -> None:
     report = api.post("/validations", role="engineer", json={"identification_id": job_id, "scenario": "seed-fig6"})
     assert report.status_code == 200, report.text
     assert report.json()["exposure_passive_h"] > 0
+    entry = next(a for a in api.get("/audit", role="admin").json() if a["path"] == "/api/v1/validations")
+    validation_id = entry["detail"].split()[1]  # "validation valid-... of <job> on <scenario>"
+    row = api.service.db.validation(validation_id)  # it ran on the job runner
+    assert (row["state"], row["identification_id"], row["scenario"]) == ("completed", job_id, "seed-fig6")
+    assert row["created_at"] <= row["started_at"] <= row["finished_at"]
     bad = api.post("/validations", role="engineer", json={"identification_id": job_id, "scenario": "nope"})
     assert bad.status_code == 422 and "nope" in bad.json()["detail"]
 

@@ -126,5 +126,38 @@ def test_database_from_before_acceptance_gets_the_accept_columns(tmp_path: Path)
     db = Database(path)
     row = db.query_one("SELECT * FROM identifications WHERE id = 'ident-old'")
     assert row is not None and row["accepted_by"] is None and row["accepted_at"] is None
+    assert row["started_at"] is None and row["cancel_requested_at"] is None  # the job runner's columns
+    assert db.validation("none") is None  # the validations table is created
     db.close()
     Database(path).close()  # opening again is a no-op
+
+
+def test_job_life_cycle_and_cancellation_in_the_database(tmp_path: Path) -> None:
+    db = Database(tmp_path / "jobs.sqlite3")
+    for job_id in ("a", "b", "c"):
+        db.add_identification(job_id, "pzd-1", "{}", "eve")
+    assert db.start_job("identification", "a") and not db.start_job("identification", "a")  # only from queued
+    db.set_job_progress("identification", "a", 0.25)
+    assert db.request_job_cancel("identification", "b", "eve") == "queued"  # found queued: cancelled now
+    assert not db.start_job("identification", "b")  # a worker taking it later does not start it
+    assert db.identification("b")["state"] == "cancelled" and db.identification("b")["started_at"] is None
+    assert not db.job_cancel_requested("identification", "a")
+    assert db.request_job_cancel("identification", "a", "eve") == "running"  # flagged, still running
+    assert db.job_cancel_requested("identification", "a") and db.identification("a")["state"] == "running"
+    assert db.finish_job("identification", "a", "cancelled", "cancelled by eve while running")
+    assert not db.finish_job("identification", "a", "completed")  # only from running
+    row = db.identification("a")
+    assert (row["state"], row["progress"], row["cancel_requested_by"]) == ("cancelled", 0.25, "eve")
+    assert db.request_job_cancel("identification", "a", "eve") == "cancelled"  # finished: left alone
+    assert db.request_job_cancel("identification", "nope", "eve") is None
+    with pytest.raises(ValueError, match="no result column"):
+        db.finish_job("validation", "x", "completed", result="{}")
+    with pytest.raises(ValueError, match="job kind 'run' is not one of identification, validation"):
+        db.job("run", "a")
+    db.add_validation("v", "a", "seed-fig6", "eve")
+    assert db.start_job("validation", "v")
+    assert sorted(db.fail_unfinished_jobs("service stopped before the job finished")) == ["c", "v"]
+    assert [db.job(kind, i)["state"] for kind, i in (("identification", "c"), ("validation", "v"))] == [
+        "failed", "failed"]
+    assert db.identification("c")["error"] == "service stopped before the job finished"
+    db.close()

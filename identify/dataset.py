@@ -75,7 +75,7 @@ def _to_si(values: np.ndarray, factor: float, unit: str, column: str, source: st
         scaled = values * factor
     if not np.all(np.isfinite(scaled)):
         row = int(np.argmax(~np.isfinite(scaled)))
-        raise DataError(source, column, f"value {values[row]!r} at row {row} overflows when converted from "
+        raise DataError(source, column, f"value {float(values[row])!r} at row {row} overflows when converted from "
                                         f"'{unit}' to SI (limit {np.finfo(float).max / factor:.3g} {unit})")
     return scaled
 
@@ -90,7 +90,7 @@ def load_manifest(manifest_path: str | Path) -> Dataset:
     """
     path = Path(manifest_path)
     src = str(path)
-    if not path.is_file():
+    if not tables.exists(path) or path.is_dir():
         raise DataError(src, None, "manifest not found")
     try:
         doc = tomllib.loads(read_document(path))
@@ -214,9 +214,23 @@ def load_run(run_dir: str | Path) -> Dataset:
         check_raw_record(record)
         tests.append(record)
     if not tests:
-        raise DataError(src, None, "run holds no samples")
+        raise DataError(str(run_path / "samples"), None, "the segment files hold no samples")
     return Dataset(tests=tests, input_name="voltage", input_unit="V",
                    provenance=[{"run_id": run_id, "path": str(run_path)}])
+
+
+def _load_source(source: str | Path, data_dir: Path | None) -> Dataset:
+    path = Path(source)
+    if path.is_file() and path.suffix == ".toml":
+        return load_manifest(path)
+    if path.is_dir() and (path / "run.json").is_file():
+        return load_run(path)
+    if path.is_dir() and (path / "manifest.toml").is_file():
+        return load_manifest(path / "manifest.toml")
+    if data_dir is not None and (Path(data_dir) / "runs" / str(source) / "run.json").is_file():
+        return load_run(Path(data_dir) / "runs" / str(source))
+    where = f" (nor a run id in {Path(data_dir) / 'runs'})" if data_dir else ""
+    raise DataError(str(source), None, f"not a manifest (.toml), run directory or run id{where}")
 
 
 def load_sources(sources: list[str | Path], data_dir: Path | None = None) -> Dataset:
@@ -225,18 +239,10 @@ def load_sources(sources: list[str | Path], data_dir: Path | None = None) -> Dat
         raise DataError("<sources>", None, "no manifest or run given")
     parts: list[Dataset] = []
     for source in sources:
-        path = Path(source)
-        if path.is_file() and path.suffix == ".toml":
-            parts.append(load_manifest(path))
-        elif path.is_dir() and (path / "run.json").is_file():
-            parts.append(load_run(path))
-        elif path.is_dir() and (path / "manifest.toml").is_file():
-            parts.append(load_manifest(path / "manifest.toml"))
-        elif data_dir is not None and (Path(data_dir) / "runs" / str(source) / "run.json").is_file():
-            parts.append(load_run(Path(data_dir) / "runs" / str(source)))
-        else:
-            where = f" (nor a run id in {Path(data_dir) / 'runs'})" if data_dir else ""
-            raise DataError(str(source), None, f"not a manifest (.toml), run directory or run id{where}")
+        try:
+            parts.append(_load_source(source, data_dir))
+        except OSError as exc:  # a path the OS cannot look up or read (name too long, permission)
+            raise DataError(str(source), None, f"cannot read it ({exc.strerror or exc})") from None
     units = {(p.input_name, p.input_unit) for p in parts}
     if len({u for _, u in units}) > 1:
         raise DataError(", ".join(map(str, sources)), "input", f"sources mix control-input units {sorted(units)}")

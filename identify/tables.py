@@ -24,6 +24,14 @@ MAX_DOC_BYTES = 16 * 2**20  # a manifest (TOML) or a run.json
 TEXT_KINDS = ("text", "csv")
 
 
+def exists(path: Path) -> bool:
+    """Whether ``path`` exists; DataError for a path the OS cannot look up (name too long, no permission)."""
+    try:
+        return path.exists()
+    except OSError as exc:
+        raise DataError(str(path), None, f"cannot look up the file ({exc.strerror})") from None
+
+
 def check_size(path: Path, limit: int) -> int:
     """The size of ``path`` in bytes; DataError when it is not a readable file or is above ``limit``."""
     try:
@@ -68,7 +76,7 @@ def read_parquet(path: Path, row_limit: int | None = None) -> pd.DataFrame:
 
 def _read_text(path: Path, kind: str, columns: list[str]) -> pd.DataFrame:
     check_size(path, MAX_FILE_BYTES)
-    options = {"comment": "#", "nrows": MAX_ROWS + 1, "encoding": "utf-8"}
+    options = {"comment": "#", "nrows": MAX_ROWS + 1, "encoding": "utf-8-sig"}  # a BOM (Excel) is dropped
     try:
         if kind == "csv":
             frame = pd.read_csv(path, **options)
@@ -128,7 +136,7 @@ def read_table(path: Path, kind: str, columns: list[str], wanted: list[str]) -> 
     in order; a file with more columns keeps the first ones.
     """
     source = str(path)
-    if not path.exists():
+    if not exists(path):
         raise DataError(source, None, "file not found")
     frame = read_parquet(path) if kind == "parquet" else _read_text(path, kind, columns)
     frame.columns = [c if isinstance(c, int) else str(c) for c in frame.columns]

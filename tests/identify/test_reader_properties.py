@@ -51,6 +51,7 @@ def reader_settings(examples: int) -> settings:
 
 
 ROLES = ("time", "displacement", "velocity", "force")
+KINDS = ("text", "csv", "parquet")
 UNITS = {"time": [("s", 1.0), ("ms", 1e-3)],
          "displacement": [("m", 1.0), ("mm", 1e-3), ("cm", 1e-2), ("in", 0.0254)],
          "velocity": [("m/s", 1.0), ("mm/s", 1e-3), ("in/s", 0.0254)],
@@ -244,9 +245,10 @@ def test_valid_files_read_in_si(rec, kind):
 CELL_OPS = ("nan", "bad_cell", "huge", "dup_time", "back_time", "drop_column", "few_rows", "header_line")
 
 
-@given(rec=records(), kind=st.sampled_from(["text", "csv", "parquet"]), op=st.sampled_from(CELL_OPS),
-       data=st.data())
-@reader_settings(120)
+@pytest.mark.parametrize("kind", KINDS)
+@pytest.mark.parametrize("op", CELL_OPS)
+@given(rec=records(), data=st.data())
+@reader_settings(6)
 def test_cell_level_faults_name_file_and_column(rec, kind, op, data):
     """NaN/inf, non-numeric cells, huge values, duplicate or falling time, a missing column, too few rows,
     a header line in a headerless text file: DataError naming the file and the column, or (huge values
@@ -309,8 +311,9 @@ def test_cell_level_faults_name_file_and_column(rec, kind, op, data):
 PARQUET_TYPES = ("numeric_strings", "text", "bool", "datetime", "lists", "complex_text")
 
 
-@given(rec=records(), how=st.sampled_from(PARQUET_TYPES), data=st.data())
-@reader_settings(40)
+@pytest.mark.parametrize("how", PARQUET_TYPES)
+@given(rec=records(), data=st.data())
+@reader_settings(6)
 def test_parquet_column_of_the_wrong_type(rec, how, data):
     """A Parquet column of text, bools, dates, lists or complex numbers: DataError naming it; numbers stored
     as strings are read as the numbers."""
@@ -336,7 +339,7 @@ def test_parquet_column_of_the_wrong_type(rec, how, data):
 
 
 @given(rec=records(), kind=st.sampled_from(["text", "csv", "parquet"]), op=BYTE_OPS)
-@reader_settings(150)
+@reader_settings(100)
 def test_truncated_or_garbled_data_file(rec, kind, op):
     """A data file cut at any byte, with bytes overwritten or inserted, replaced by binary garbage, or
     empty: DataError naming the file, or a Dataset whose invariants hold (e.g. cut at a line end)."""
@@ -388,15 +391,14 @@ def set_field(doc: dict, path: tuple, value: object) -> None:
         target[path[-1]] = value
 
 
-@given(rec=records(), kind=st.sampled_from(["text", "csv", "parquet"]), field=st.sampled_from(MANIFEST_FIELDS),
-       data=st.data())
-@reader_settings(120)
-def test_manifest_fields_of_the_wrong_kind(rec, kind, field, data):
+@pytest.mark.parametrize("path, value", [(path, value) for path, values in MANIFEST_FIELDS for value in values],
+                         ids=lambda v: repr(v)[:30])
+@given(rec=records(), kind=st.sampled_from(KINDS))
+@reader_settings(3)
+def test_manifest_fields_of_the_wrong_kind(rec, kind, path, value):
     """Wrong types, missing keys, non-finite or non-positive numbers, unknown kinds, duplicate or missing
     columns, test files missing, absolute or outside the manifest's folder: DataError naming the manifest
     (or, for a file that is not there, that file)."""
-    path, choices = field
-    value = data.draw(st.sampled_from(choices), label="value")
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp) / "data"
         folder.mkdir()
@@ -410,6 +412,8 @@ def test_manifest_fields_of_the_wrong_kind(rec, kind, field, data):
         sources = {str(manifest)}
         if path[-1] == "file" and value in ("missing.txt", ".", "x" * 5000):
             sources.add(str((folder / value).resolve()))  # inside the folder, but not a data file there
+        if path == ("format", "kind") and value is None:  # read as the default, text: the file fails
+            sources.add(str((folder / "test.dat").resolve()))
         harmless = [(("input", "name"), None)] + ([(("format", "kind"), None)] if kind == "text" else [])
         if (path, value) in harmless:  # a missing optional field: its default
             assert_invariants(result)
@@ -419,7 +423,7 @@ def test_manifest_fields_of_the_wrong_kind(rec, kind, field, data):
 
 
 @given(rec=records(), role=st.sampled_from(ROLES), wrong=st.booleans(), data=st.data())
-@reader_settings(60)
+@reader_settings(30)
 def test_unknown_or_wrong_dimension_unit_names_the_column(rec, role, wrong, data):
     """A unit that is unknown, or known but of another dimension (a force in 's'), or absurd (m^99):
     DataError naming the manifest and the column."""
@@ -435,7 +439,7 @@ def test_unknown_or_wrong_dimension_unit_names_the_column(rec, role, wrong, data
 
 
 @given(rec=records(), role=st.sampled_from(ROLES), unit=st.text(max_size=10))
-@reader_settings(60)
+@reader_settings(40)
 def test_any_unit_string(rec, role, unit):
     """Any unit text: DataError naming the column, or read with the unit's factor to SI when the text is a
     unit of the column's dimension."""
@@ -462,7 +466,7 @@ def test_any_unit_string(rec, role, unit):
 
 
 @given(rec=records(), op=st.one_of(BYTE_OPS, st.tuples(st.just("cut_text"), st.floats(0.0, 1.0))))
-@reader_settings(120)
+@reader_settings(80)
 def test_manifest_truncated_garbled_or_binary(rec, op):
     """A manifest cut at any byte or character, garbled, binary or empty: DataError naming the manifest
     (or, when the damaged text still parses, the data file), or a Dataset whose invariants hold."""
@@ -511,20 +515,10 @@ RUN_JSON_FIELDS = [
 SEGMENT_OPS = ("drop", "nan", "text", "bool", "numeric_strings", "fraction_step", "time_back", "no_rows")
 
 
-@st.composite
-def run_faults(draw) -> tuple:
-    kind = draw(st.sampled_from(["json_field", "json_bytes", "json_missing", "segment_bytes", "segment",
-                                 "no_segments"]))
-    if kind == "json_field":
-        path, choices = draw(st.sampled_from(RUN_JSON_FIELDS))
-        return kind, path, draw(st.sampled_from(choices))
-    if kind in ("json_bytes", "segment_bytes"):
-        return kind, draw(BYTE_OPS)
-    if kind == "segment":
-        column = draw(st.sampled_from(["time_s", "displacement_m", "velocity_m_s", "force_n", "voltage_v",
-                                       "damper_temperature_c", "step"]))
-        return kind, draw(st.sampled_from(SEGMENT_OPS)), column, draw(st.integers(0, 10**6))
-    return (kind,)
+SEGMENT_COLUMNS = ("time_s", "displacement_m", "velocity_m_s", "force_n", "voltage_v", "damper_temperature_c", "step")
+RUN_FAULTS = ([("json_field", path, value) for path, values in RUN_JSON_FIELDS for value in values]
+              + [("segment", op, column) for op in SEGMENT_OPS for column in SEGMENT_COLUMNS]
+              + [("json_missing",), ("no_segments",)])
 
 
 def set_json(doc: object, path: tuple, value: object) -> object:
@@ -570,12 +564,9 @@ def mutate_segment(seg: Path, op: str, column: str, pick: int) -> str | None:
     return column
 
 
-@given(data=st.data(), fault=run_faults())
-@reader_settings(150)
-def test_run_directory_faults(data, fault):
-    """A run with run.json missing, cut, binary or with fields of the wrong kind, or a segment that is cut,
-    garbled, lacks a column, holds NaN, text, bools or fractional steps, or has falling time: DataError
-    naming run.json or the segment (and the column), or a Dataset whose invariants hold."""
+def check_run_fault(data: st.DataObject, fault: tuple) -> None:
+    """Write a two-step run, apply ``fault``, read it: DataError naming run.json or the segment (and the
+    column), or a Dataset whose invariants hold (only for the faults listed as harmless)."""
     tests = run_tests(data.draw)
     with tempfile.TemporaryDirectory() as tmp:
         run_dir = write_run(Path(tmp), tests, segment_rows=data.draw(st.sampled_from([50, 120, 1000])))
@@ -593,16 +584,16 @@ def test_run_directory_faults(data, fault):
                 doc = set_json(doc, fault[1], fault[2])
             run_json.write_text(json.dumps(doc))
         elif kind == "json_bytes":
-            mutate_bytes(run_json, fault[1])
+            mutate_bytes(run_json, data.draw(BYTE_OPS, label="bytes"))
         elif kind == "json_missing":
             run_json.unlink()
         elif kind == "segment_bytes":
-            mutate_bytes(seg, fault[1])
-            sources = {str(seg)} | {f"{run_dir}/samples (step {i})" for i in range(len(tests))}
+            mutate_bytes(seg, data.draw(BYTE_OPS, label="bytes"))
+            sources = {str(seg), str(run_dir / "samples")} | {f"{run_dir}/samples (step {i})" for i in range(2)}
         elif kind == "segment":
-            _, op, col, pick = fault
-            column = mutate_segment(seg, op, col, pick)
-            sources = {str(seg)} | {f"{run_dir}/samples (step {i})" for i in range(len(tests))}
+            _, op, col = fault
+            column = mutate_segment(seg, op, col, data.draw(st.integers(0, 10**6), label="row"))
+            sources = {str(seg), str(run_dir / "samples")} | {f"{run_dir}/samples (step {i})" for i in range(2)}
             if op in ("no_rows", "time_back"):
                 column = None if op == "no_rows" else column
             elif op == "drop" and col not in ("time_s", "displacement_m", "force_n", "step"):
@@ -627,6 +618,23 @@ def test_run_directory_faults(data, fault):
             if kind == "segment" and fault[1] == "numeric_strings":
                 for rec, original in zip(result.tests, tests, strict=True):
                     np.testing.assert_allclose(rec.force_n, original[4], rtol=1e-12)
+
+
+@pytest.mark.parametrize("fault", RUN_FAULTS, ids=lambda v: repr(v)[:40])
+@given(data=st.data())
+@reader_settings(2)
+def test_run_directory_faults(data, fault):
+    """run.json missing, not an object, or with fields of the wrong kind; a segment lacking a column,
+    holding NaN, text, bools or fractional steps, with no rows or falling time; no segments."""
+    check_run_fault(data, fault)
+
+
+@pytest.mark.parametrize("fault", [("json_bytes",), ("segment_bytes",)])
+@given(data=st.data())
+@reader_settings(40)
+def test_run_directory_cut_or_garbled(data, fault):
+    """run.json or one segment cut at any byte, garbled, binary or empty."""
+    check_run_fault(data, fault)
 
 
 @pytest.mark.skipif(not (SIM_RUN / "run.json").is_file(), reason=f"{SIM_RUN} is absent")

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 from id_synth import synthetic_tests, write_manifest, write_run
@@ -143,3 +145,21 @@ def test_run_reader_missing_column(tmp_path, two_tests):
     with pytest.raises(DataError) as info:
         load_run(run_dir)
     assert info.value.column == "force_n" and seg.name in info.value.source
+
+
+@pytest.mark.parametrize("unit, dimension", [("N", "time"), ("mm/s", "length"), ("s", "force"), ("m", "velocity"),
+                                             ("N*m", "force")])
+def test_unit_of_the_wrong_dimension_raises(unit, dimension):
+    with pytest.raises(UnitError, match=f"wrong unit '{re.escape(unit)}'.*expected a {dimension}"):
+        to_si_factor(unit, dimension)
+
+
+@pytest.mark.parametrize("unit, dimension", [("mm", "length"), ("in/s", "velocity"), ("kN", "force"), ("ms", "time"),
+                                             ("mA", ("voltage", "current"))])
+def test_unit_of_the_expected_dimension_passes(unit, dimension):
+    assert to_si_factor(unit, dimension) == to_si_factor(unit)
+
+
+def test_unit_exponent_limit():
+    with pytest.raises(UnitError, match=r"exponent 999 is beyond \+-4"):
+        to_si_factor("m^999")

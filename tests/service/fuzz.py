@@ -159,7 +159,7 @@ def run_schemathesis(url: str, token: str, known: dict, workdir: Path, max_examp
     or missing token is a failed sign-in, and ten of them lock the client out with 429 for a minute;
     auth is ``test_auth_matrix``'s)."""
     ids, log = workdir / "fuzz-ids.json", workdir / "fuzz-log.ndjson"
-    ids.write_text(json.dumps(known))
+    ids.write_text(json.dumps({**known, "url": url, "token": token}))
     # the config file schemathesis finds in its working directory: more stateful scenarios (call chains)
     (workdir / "schemathesis.toml").write_text(
         f"[phases.stateful.generation]\nmax-examples = {STATEFUL_FACTOR * max_examples}\n")

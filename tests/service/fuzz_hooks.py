@@ -10,7 +10,7 @@
 - ``after_call``: every response is logged to ``$PZDRIG_FUZZ_LOG`` (one JSON line: method, path
   template, status, phase) for the test to count, and the ids in it are remembered as existing.
 
-``$PZDRIG_FUZZ_IDS`` is a JSON file of the fixtures' ids (keys as in ``KNOWN``).
+``$PZDRIG_FUZZ_IDS`` is a JSON file of the fixtures' ids, the service's url and the fuzz admin's token.
 """
 
 from __future__ import annotations
@@ -23,6 +23,7 @@ import zlib
 from pathlib import Path
 from typing import Any
 
+import httpx
 import schemathesis
 
 from service.api.params import (
@@ -67,18 +68,25 @@ def pick(choices: list[Any], salt: str) -> Any:
     return choices[zlib.crc32(salt.encode()) % len(choices)]
 
 
-def swap(kind: str, value: Any, salt: str, known: Any, stale: set[str] | None = None) -> Any:
-    """``known`` in place of a made-up (or ``stale``) well-formed ``value`` three times in four (by a hash:
-    reproducible). Ids the service answered with are kept: schemathesis reuses them by itself."""
-    made_up = str(value) not in seen or str(value) in (stale or set())
+def swap(kind: str, value: Any, salt: str, known: Any, keep_seen: bool = True) -> Any:
+    """``known`` in place of a made-up well-formed ``value`` three times in four (by a hash: reproducible).
+    Ids the service answered with are kept (schemathesis reuses them by itself) unless not ``keep_seen``."""
+    made_up = not keep_seen or str(value) not in seen
     if not well_formed(kind, value) or not made_up or zlib.crc32(f"{salt}{value}".encode()) % 4 == 0:
         return value
     return known
 
 
 def action_target(path: str) -> str:
-    """A run for pause/hold/resume (the first not known to be over: running, or next to run) or for abort
-    (the last such: queued), among the long fixture runs and the runs the fuzzer started."""
+    """A run for pause/hold/resume (the rig's active run, as ``GET /rig/status`` tells now) or for abort
+    (the last queued one); else the first/last not known to be over among the long fixture runs and the
+    runs the fuzzer started."""
+    status = httpx.get(f"{KNOWN['url']}/api/v1/rig/status", headers={"Authorization": f"Bearer {KNOWN['token']}"},
+                       timeout=10).json()
+    if path.endswith("/abort") and status.get("queued_runs"):
+        return status["queued_runs"][-1]
+    if status.get("active_run_id"):
+        return status["active_run_id"]
     alive = [run for run in KNOWN["live_run_ids"] + latest_run[-3:] if run not in over]
     if not alive:
         return KNOWN["run_id"]
@@ -113,8 +121,8 @@ def before_call(context, case, kwargs) -> None:
     salt = f"{method} {path}"
     params = case.path_parameters or {}
     if "run_id" in params:
-        if path.endswith(RUN_ACTIONS):  # a run over is as good as made up for these
-            params["run_id"] = swap("run_id", params["run_id"], salt, action_target(path), over)
+        if path.endswith(RUN_ACTIONS):  # most runs are over or queued: only the active/queued one will do
+            params["run_id"] = swap("run_id", params["run_id"], salt, action_target(path), keep_seen=False)
         else:
             params["run_id"] = swap("run_id", params["run_id"], salt, KNOWN["run_id"])
     if "job_id" in params:

@@ -95,8 +95,8 @@ class Executor:
             final_state, reason = RunState.FAILED, str(exc)
         except StoreWriteError as exc:  # a direct flush, or a store that could not be created
             final_state, reason = RunState.FAILED, run.failure or str(exc)
-        except DatabaseWriteError as exc:
-            final_state, reason = RunState.FAILED, str(exc)
+        except DatabaseWriteError as exc:  # after a store failure (the same full disk) that one is the reason
+            final_state, reason = RunState.FAILED, run.failure or str(exc)
             log.error("run %s failed: %s", run.run_id, reason)
         except Exception as exc:  # a device error is a failed run, never a silent one
             log.exception("run %s failed", run.run_id)

@@ -177,4 +177,8 @@ def test_database_on_the_full_disk_too_the_run_still_goes_safe_and_the_failure_i
             assert f"run {run_id} failed" in logged, (row["state"], row["reason"], logged)
             assert "No space left on device" in logged or "database or disk is full" in logged, logged
             print(f"DB row: {service.db.get_run(run_id)['state']!r}; log:\n{logged[-600:]}")
+            view = api.get(f"/runs/{run_id}").json()  # the run's view tells the end the row may have missed
+            assert view["state"] == "failed", view
+            if service.db.get_run(run_id)["state"] != "failed":
+                assert view["reason"].startswith("database write failed: "), view["reason"]
             assert api.get("/rig/status").status_code == 200

@@ -129,6 +129,7 @@ def load_manifest(manifest_path: str | Path) -> Dataset:
 
 
 RUN_COLUMNS = ("time_s", "displacement_m", "velocity_m_s", "force_n", "voltage_v", "damper_temperature_c", "step")
+RUN_REQUIRED = ("time_s", "displacement_m", "force_n", "step")
 
 
 def commanded_input(time_s: np.ndarray, commands: list, source: str, step_index: int) -> np.ndarray:
@@ -158,11 +159,11 @@ def _read_segments(run_path: Path) -> pd.DataFrame:
     frames = []
     rows = 0
     for seg in segments:
-        raw = read_parquet(seg, row_limit=tables.MAX_ROWS - rows)
+        raw = read_parquet(seg, list(RUN_COLUMNS), required=RUN_REQUIRED)
         rows += len(raw)
-        for col in ("time_s", "displacement_m", "force_n", "step"):
-            if col not in raw.columns:
-                raise DataError(str(seg), col, f"missing column (file has {list(raw.columns)[:20]})")
+        if rows > tables.MAX_ROWS:
+            raise DataError(str(seg), None, f"the run's segments up to this one hold {rows} rows, above the "
+                                            f"limit of {tables.MAX_ROWS} rows")
         frame = pd.DataFrame({col: numeric_column(raw, col, str(seg)) for col in RUN_COLUMNS if col in raw.columns})
         step = frame["step"].to_numpy()
         if np.any(step != np.round(step)) or np.any(np.abs(step) > 2**31):

@@ -58,19 +58,28 @@ def read_document(path: Path) -> str:
         raise DataError(str(path), None, f"not UTF-8 text (byte {exc.start} is 0x{raw[exc.start]:02x})") from None
 
 
-def read_parquet(path: Path, row_limit: int | None = None) -> pd.DataFrame:
-    """A Parquet file as a DataFrame, refusing a file above MAX_FILE_BYTES or ``row_limit`` rows
-    (default MAX_ROWS), judged on the file's size and metadata before reading it."""
+def read_parquet(path: Path, columns: list[str], required: tuple[str, ...] | list[str] = (),
+                 row_limit: int | None = None) -> pd.DataFrame:
+    """The ``columns`` a Parquet file has (only those are loaded) as a DataFrame; DataError when one of
+    ``required`` is missing, or the file is above MAX_FILE_BYTES or ``row_limit`` rows (default
+    MAX_ROWS), judged on the file's size and footer before any column is read."""
     row_limit = MAX_ROWS if row_limit is None else row_limit
     check_size(path, MAX_FILE_BYTES)
     try:
         handle = pq.ParquetFile(path)
         rows = handle.metadata.num_rows
-        if rows > row_limit:
-            raise DataError(str(path), None, f"{rows} rows, above the limit of {row_limit} rows")
-        return handle.read().to_pandas()
+        names = list(handle.schema_arrow.names)
     except (pa.ArrowException, OSError, ValueError, TypeError, IndexError) as exc:
         # a truncated or corrupt file: pyarrow reports it as one of these
+        raise DataError(str(path), None, f"not a readable Parquet file ({type(exc).__name__}: {exc})") from None
+    if rows > row_limit:
+        raise DataError(str(path), None, f"{rows} rows, above the limit of {row_limit} rows")
+    for name in required:
+        if name not in names:
+            raise DataError(str(path), name, f"missing column (file has {names[:20]})")
+    try:  # the pandas metadata (index, dtypes) is not needed, and a garbled one must not matter
+        return handle.read(columns=[c for c in names if c in columns]).to_pandas(ignore_metadata=True)
+    except (pa.ArrowException, OSError, ValueError, TypeError, IndexError, KeyError) as exc:
         raise DataError(str(path), None, f"not a readable Parquet file ({type(exc).__name__}: {exc})") from None
 
 
@@ -138,7 +147,10 @@ def read_table(path: Path, kind: str, columns: list[str], wanted: list[str]) -> 
     source = str(path)
     if not exists(path):
         raise DataError(source, None, "file not found")
-    frame = read_parquet(path) if kind == "parquet" else _read_text(path, kind, columns)
+    if kind == "parquet":
+        frame = read_parquet(path, wanted, required=columns)
+    else:
+        frame = _read_text(path, kind, columns)
     frame.columns = [c if isinstance(c, int) else str(c) for c in frame.columns]
     if list(frame.columns) == list(range(frame.shape[1])):  # positional columns
         if frame.shape[1] < len(columns):

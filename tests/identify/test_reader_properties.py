@@ -743,6 +743,17 @@ def test_text_file_above_the_row_limit_is_refused(tmp_path, monkeypatch):
     assert "more than 50 rows" in err.problem
 
 
+def test_run_above_the_row_limit_in_total_is_refused(tmp_path, monkeypatch):
+    """The row limit holds for a run's segments together (lowered to 60 rows: 2 steps of 40 in 4 segments)."""
+    monkeypatch.setattr(tables, "MAX_ROWS", 60)
+    t = np.arange(40) * 1e-3
+    step = (t, np.sin(40 * t), np.cos(40 * t), np.cos(40 * t), np.zeros(40), 0.01, 1.0)
+    run_dir = write_run(tmp_path, [("a", *step), ("b", *step)], segment_rows=20)
+    err = outcome(lambda: load_run(run_dir))
+    assert_error(err, {str(run_dir / "samples" / "segment-00003.parquet")})
+    assert "segments up to this one hold 80 rows, above the limit of 60 rows" in err.problem
+
+
 # --- the CLI ---------------------------------------------------------------------------------------------------
 
 def _bad_manifests(folder: Path) -> dict[str, Path]:

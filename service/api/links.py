@@ -37,6 +37,7 @@ TARGETS: dict[str, list[tuple[str, str, str]]] = {
                ("GET", "/dampers/{damper_id}/controller-params", "damper_id")],
     "identification": [("GET", "/identifications/{job_id}", "job_id"),
                        ("POST", "/identifications/{job_id}/accept", "job_id"),
+                       ("POST", "/identifications/{job_id}/cancel", "job_id"),
                        ("POST", "/validations", "body:identification_id")],
     "built_sequence": [("POST", "/runs", "body:sequence"), ("POST", "/sequences", "body:sequence")],
 }

@@ -24,8 +24,15 @@ from tests.service.conftest import TERMINAL
 
 HOOKS = Path(__file__).with_name("fuzz_hooks.py")
 SAMPLE_RUN = Path(__file__).resolve().parents[2] / "sample_logs" / "characterisation-sim"
-NO_2XX_EXPECTED = {"POST /api/v1/identifications/upload": "its 202 needs a dataset manifest (TOML) naming the "
-                   "uploaded files: content that no schema describes, so no fuzzer makes one"}
+NO_2XX_EXPECTED = {
+    "POST /api/v1/identifications/upload": ("its 202 needs a dataset manifest (TOML) naming the uploaded files: "
+                                            "content that no schema describes, so no fuzzer makes one", set()),
+    "POST /api/v1/identifications/{job_id}/cancel": ("its 202 needs a job still queued or running at that instant, "
+                                                     "and jobs here fail within a second (test_job_runner.py "
+                                                     "cancels queued and running ones); a 409 (finished) shows "
+                                                     "the handler reached", {409}),
+}
+"""Operations not required to answer 2xx here: why, and which other answers show the handler was reached."""
 STATEFUL_FACTOR = 5
 """Stateful scenarios per ``max_examples``: a scenario is a chain of calls along the OpenAPI links."""
 EXCLUDED = "events$"
@@ -132,10 +139,15 @@ class Tally:
         return by_operation
 
     def without_2xx(self) -> list[str]:
-        """Declared operations that never answered 2xx (or were never called)."""
+        """Declared operations that never answered 2xx (or, for ``NO_2XX_EXPECTED``, the answers showing
+        the handler was reached; none needed when it names none)."""
         operations = self.operations()
-        return sorted(op for op in self.declared - set(NO_2XX_EXPECTED)
-                      if not any(200 <= s < 300 for s in operations.get(op, ())))
+
+        def reached(op: str) -> bool:
+            core = NO_2XX_EXPECTED[op][1] if op in NO_2XX_EXPECTED else set()
+            return op in NO_2XX_EXPECTED and not core or any(200 <= s < 300 or s in core
+                                                                 for s in operations.get(op, ()))
+        return sorted(op for op in self.declared if not reached(op))
 
     def not_called(self) -> list[str]:
         return sorted(self.declared - set(self.operations()))
@@ -146,7 +158,8 @@ class Tally:
     def summary(self) -> dict:
         return {"examples": len(self.records), "operations": len(self.declared & set(self.operations())),
                 "statuses": dict(sorted(self.statuses.items())), "phases": dict(self.phases),
-                "server_errors": sum(n for s, n in self.statuses.items() if s >= 500),
+                "server_errors": sum(1 for r in self.records if r["status"] >= 500 and not r.get("queue_full")),
+                "queue_full_503": sum(1 for r in self.records if r.get("queue_full")),
                 "share_404": round(self.share(404), 3), "without_2xx": self.without_2xx(),
                 "not_called": self.not_called()}
 

@@ -3,10 +3,12 @@
 - ``before_call``: three in four well-formed ids the fuzzer made up are swapped for ids that exist (the
   test's fixtures: a completed run, a stored sequence, a damper with an accepted identification and its
   plots, spare users and tokens; for pause/hold/resume/abort a long run running or queued, or the run last
-  started; for POST /identifications the completed run with the viscous model), so operations reach
+  started; for a cancel the job last started; for one POST /identifications in eight the completed run
+  with the viscous model), so operations reach
   their core rather than their 404; malformed ids stay, for the 422s. Sequences sent to the rig are
   shortened (<= 2 steps of <= 1.5 s) so the simulated rig never runs for long. The fuzz admin's and the
   other tests' tokens are never revoked (a revocation is redirected to the spare user).
+- ``filter_failure``: a 503 of the full job queue is backpressure by design, not a server error.
 - ``after_call``: every response is logged to ``$PZDRIG_FUZZ_LOG`` (one JSON line: method, path
   template, status, phase) for the test to count, and the ids in it are remembered as existing.
 
@@ -41,6 +43,7 @@ RUN_ACTIONS = ("/pause", "/hold", "/resume", "/abort")
 TERMINAL = {"completed", "aborted", "failed", "interrupted"}
 seen: set[str] = set()
 latest_run: list[str] = []
+latest_job: list[str] = []
 over: set[str] = set()
 """Runs known to be over (aborted by the fuzzer, or a 409 naming a terminal state)."""
 lock = threading.Lock()
@@ -125,7 +128,9 @@ def before_call(context, case, kwargs) -> None:
             params["run_id"] = swap("run_id", params["run_id"], salt, action_target(path), keep_seen=False)
         else:
             params["run_id"] = swap("run_id", params["run_id"], salt, KNOWN["run_id"])
-    if "job_id" in params:
+    if "job_id" in params and path.endswith("/cancel") and latest_job:  # a job still queued or running
+        params["job_id"] = swap("job_id", params["job_id"], salt, latest_job[-1], keep_seen=False)
+    elif "job_id" in params:
         params["job_id"] = swap("job_id", params["job_id"], salt, KNOWN["job_id"])
     if "damper_id" in params:
         params["damper_id"] = swap("damper_id", params["damper_id"], salt, KNOWN["damper_id"])
@@ -153,8 +158,25 @@ def before_call(context, case, kwargs) -> None:
         if path.endswith("/validations") and "identification_id" in body:
             body["identification_id"] = swap("job_id", body["identification_id"], salt, KNOWN["job_id"])
         if path.endswith("/identifications") and isinstance(body.get("sources"), list):
-            if zlib.crc32(f"{salt}{body['sources']}".encode()) % 4:  # a real run, a light model
+            if zlib.crc32(f"{salt}{body['sources']}".encode()) % 8 == 0:  # a real run, a light model; rarely,
+                # as every such job waits for the one job worker (16 waiting at most: then 503)
                 body.update(sources=[KNOWN["run_id"]], model="viscous")
+
+
+def queue_full(response: Any) -> bool:
+    """The job runner's backpressure: 503 while ``Settings.job_queue_limit`` jobs wait (no job made)."""
+    try:
+        body = response.json()
+    except Exception:
+        return False
+    return (response.status_code == 503 and isinstance(body, dict)
+            and str(body.get("detail", "")).startswith("the job queue is full"))
+
+
+@schemathesis.hook
+def filter_failure(context, failure, case, response) -> bool:
+    """Keep every failure but a full job queue's 503 (an answer by design, counted apart by the test)."""
+    return not queue_full(response)
 
 
 def ids_in(payload: Any) -> list[str]:
@@ -166,6 +188,7 @@ def ids_in(payload: Any) -> list[str]:
 def after_call(context, case, response) -> None:
     meta = case.meta
     record = {"method": case.method.upper(), "path": case.path, "status": response.status_code,
+              "queue_full": queue_full(response),
               "phase": str(meta.phase.name) if meta is not None else None,
               "run_id": (case.path_parameters or {}).get("run_id"), "elapsed_s": round(response.elapsed, 3)}
     try:
@@ -176,6 +199,8 @@ def after_call(context, case, response) -> None:
         seen.update(ids_in(payload))
         if record["method"] == "POST" and case.path.endswith("/runs") and response.status_code == 202:
             latest_run.append(str(payload["id"]))
+        if record["method"] == "POST" and case.path.endswith("/identifications") and response.status_code == 202:
+            latest_job.append(str(payload["id"]))
         run_id = (case.path_parameters or {}).get("run_id")
         if case.path.endswith(RUN_ACTIONS) and isinstance(payload, dict) and (
                 (case.path.endswith("/abort") and response.status_code == 202) or payload.get("state") in TERMINAL):

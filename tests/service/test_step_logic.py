@@ -285,3 +285,13 @@ def test_a_database_that_refuses_writes_fails_the_run_and_the_view_tells_the_tru
     assert bench.documents(run_id)["stop"]["reason"] == run.reason
     assert not segment_threads() - before
     bench.db.execute("PRAGMA query_only = OFF")
+
+
+def test_the_rig_facade_and_the_fake_offer_every_member_of_the_rig_port() -> None:
+    from rig.rig import Rig
+    from service.engine.ports import RigPort
+
+    members = [name for name in vars(RigPort) if not name.startswith("_")]
+    assert {"start_sine", "safe_state", "wait_voltage_settled", "last_measured_voltage_v"} <= set(members)
+    for cls in (Rig, FakeRig):
+        assert [name for name in members if not hasattr(cls, name)] == [], cls

@@ -9,6 +9,7 @@ amplifier's 0 V to the worker, so the reader is never blocked on serial I/O.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import threading
 import time
@@ -283,15 +284,11 @@ class Rig:
 
     def estop(self, reason: str) -> None:
         """ESTOP frame at once, then amplifier 0 V + output off; records fault ESTOP. Never raises."""
-        try:
+        with contextlib.suppress(Exception):  # the link records BUS_ERROR; go on to the amplifier
             self.actuator.estop(ESTOP_SOURCE_HOST)
-        except Exception:  # noqa: BLE001 - the link records BUS_ERROR; go on to the amplifier
-            pass
         self._zero_amplifier()
-        try:
+        with contextlib.suppress(Exception):  # recording the fault must not undo an e-stop already sent
             self.interlocks.report(FaultCode.ESTOP, f"estop requested: {reason}", reaction=Reaction.NONE)
-        except Exception:  # noqa: BLE001
-            pass
 
     def safe_state(self, reason: str) -> None:
         """Actuator ramp to neutral + amplifier 0 V, output off. Never raises; tries both devices.
@@ -443,10 +440,8 @@ class Rig:
         # else: the port is not open (yet): connect() zeroes the amplifier when it opens it, and a
         # closed line means the amplifier firmware has dropped to 0 V by itself
         for cb in self._fault_listeners:
-            try:
+            with contextlib.suppress(Exception):  # a listener must not stop the next one
                 cb(fault)
-            except Exception:  # noqa: BLE001 - a listener must not stop the next one
-                pass
 
     def _remember_voltage(self, voltage_v: float, asked_s: float) -> float:
         """Cache a measurement unless a query started later is already cached (two threads ask)."""

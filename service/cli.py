@@ -41,7 +41,7 @@ def serve(args: argparse.Namespace) -> int:
     service = Service.build(settings)
     try:
         service.start()
-    except Exception as exc:
+    except Exception as exc:  # noqa: BLE001 - any start-up failure: stop what started (rig safe), one clear line
         service.stop()
         print(f"pzdrig serve: cannot start: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 1

@@ -128,7 +128,7 @@ def replay_run(db: Database, runs_dir: Path, source_run_id: str, new_run_id: str
         close_window()
         capture.end_step()
         final, reason = RunState.COMPLETED, f"replayed {frames} frames from {source_run_id}/{log_path.name}"
-    except Exception as exc:
+    except Exception as exc:  # noqa: BLE001 - any replay failure ends the replay as failed, with its reason
         final, reason = RunState.FAILED, f"replay of {log_path} failed: {type(exc).__name__}: {exc}"
     writer.close()
     router.emit("stop", {"exit_status": final.value, "reason": reason, "num_samples": writer.rows_written,

@@ -8,6 +8,7 @@ reported once per loss as fault ``AMPLIFIER_LOST``.
 
 from __future__ import annotations
 
+import contextlib
 import threading
 import time
 
@@ -66,10 +67,8 @@ class SerialLink:
         with self._lock:
             port, self._port = self._port, None
         if port is not None:
-            try:
+            with contextlib.suppress(_PORT_ERRORS):
                 port.close()
-            except _PORT_ERRORS:
-                pass
 
     @property
     def is_open(self) -> bool:
@@ -139,10 +138,8 @@ class SerialLink:
     def _lost(self, reason: str) -> SerialLinkLost:
         if not self._lost_reported:
             self._lost_reported = True
-            try:
+            with contextlib.suppress(Exception):  # a fault callback must not mask the loss
                 self.on_fault(AMPLIFIER_LOST, reason, None)
-            except Exception:  # noqa: BLE001 - a fault callback must not mask the loss
-                pass
         return SerialLinkLost(reason)
 
 

@@ -48,7 +48,7 @@ class FirmwareCommands(FirmwareSupervision):
             return  # our own kind of frame from another node
         try:
             sig = message.decode(bytes(msg.data), decode_choices=False)
-        except Exception as exc:  # malformed payload (wrong length etc.)
+        except Exception as exc:  # noqa: BLE001 - cantools raises several types on a malformed payload; all trip COMMAND_INVALID
             log.warning("sim rig: bad %s frame: %s", message.name, exc)
             self.trip(COMMAND_INVALID, ACTION_NONE, msg.arbitration_id)
             return

@@ -15,6 +15,7 @@ heartbeat process. Protocol, as python-can's ``socketcand`` client speaks it:
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import socket
 import threading
@@ -151,10 +152,8 @@ class _Session:
         if self.closed.is_set():
             return
         self.closed.set()
-        try:
+        with contextlib.suppress(OSError):
             self.sock.close()
-        except OSError:
-            pass
         if self.bus is not None:
             _listen(self.bus, True)  # python-can's shutdown removes the queue from the channel
             self.bus.shutdown()

@@ -7,6 +7,7 @@ gets the traceback under that id.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import secrets
 from typing import Any
@@ -70,10 +71,8 @@ def log_unexpected(request: Request, exc: BaseException) -> str:
         error_id = secrets.token_hex(8)
         log.error("unexpected %s on %s %s [error_id=%s]", type(exc).__name__, request.method,
                   request.url.path, error_id, exc_info=exc)
-        try:
+        with contextlib.suppress(AttributeError):  # an exception type with __slots__: it may be logged twice
             setattr(exc, ERROR_ID_ATTRIBUTE, error_id)
-        except AttributeError:  # an exception type with __slots__: it may be logged twice
-            pass
     return error_id
 
 

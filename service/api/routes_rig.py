@@ -28,7 +28,7 @@ def rig_status(service: ServiceDep, _: auth.Principal = Depends(auth.viewer)) ->
     status: dict[str, Any] = {}
     try:
         status = {k: _finite(v) for k, v in jsonable(service.rig.status()).items()}
-    except Exception as exc:
+    except Exception as exc:  # noqa: BLE001 - a status read failing for any reason is shown, not a 500
         status = {"error": f"{type(exc).__name__}: {exc}"}
     rig = service.rig
     voltage = _finite(rig.last_measured_voltage_v)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import tempfile
 from pathlib import Path
@@ -150,7 +151,7 @@ def export_parquet(run_id: RunId, service: ServiceDep, _: auth.Principal = Depen
 @router.get("/runs/{run_id}/data.mf4", response_class=FileResponse)
 def export_mf4(run_id: RunId, service: ServiceDep, _: auth.Principal = Depends(auth.viewer)) -> FileResponse:
     directory = existing_run_dir(service, run_id)
-    handle = tempfile.NamedTemporaryFile(suffix=".mf4", delete=False)
+    handle = tempfile.NamedTemporaryFile(suffix=".mf4", delete=False)  # noqa: SIM115 - a unique path only, closed at once
     handle.close()
     path = exports.write_mf4(directory, Path(handle.name))
     return FileResponse(path, media_type="application/octet-stream", filename=f"{run_id}.mf4",
@@ -163,10 +164,8 @@ def loop_plot(run_id: RunId, service: ServiceDep, kind: LoopKind = "both",
     """F-x and/or F-v loops, one curve per step/voltage (PNG)."""
     directory = existing_run_dir(service, run_id)
     voltages = {}
-    try:
+    with contextlib.suppress(FileNotFoundError, json.JSONDecodeError, KeyError):
         voltages = {s["index"]: s["voltage_v"] for s in read_run_json(directory).get("steps", [])}
-    except (FileNotFoundError, json.JSONDecodeError, KeyError):
-        pass
     png = plots.loops_png(exports.export_table(directory), kind, title=f"run {run_id}", step_voltages=voltages,
                           steps=step)
     return Response(png, media_type="image/png")

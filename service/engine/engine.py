@@ -262,5 +262,5 @@ class RunEngine:
                 if math.isfinite(voltage_v):
                     capture.voltage_v = voltage_v
                 capture.damper_temperature_c = float(self.rig.status().damper_temperature_c)
-            except Exception as exc:  # the step logic reports lost devices; keep polling
+            except Exception as exc:  # noqa: BLE001 - the step logic reports lost devices; the poller keeps polling
                 log.debug("poll failed: %s", exc)

@@ -233,7 +233,7 @@ class SineStep(StepProcedure):
         """The damper temperature of the latest RIG_STATUS, degC; None if unknown."""
         try:
             value = float(self.ctx.rig.status().damper_temperature_c)
-        except Exception:
+        except Exception:  # noqa: BLE001 - an unreadable status is an unknown temperature
             return None
         return value if math.isfinite(value) else None
 
@@ -266,7 +266,7 @@ class SineStep(StepProcedure):
                 state = self.ctx.rig.status().state
                 if str(getattr(state, "name", state)).upper() != RigState.RUNNING.name:
                     return
-            except Exception:
+            except Exception:  # noqa: BLE001 - an unreadable status ends the run-out wait (the rig is held)
                 return
             clock.sleep(WAVEFORM_POLL_S)
 

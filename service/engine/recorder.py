@@ -10,6 +10,7 @@ memory (``ActiveRun.state``/``view_reason``) when the row cannot be written.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import sqlite3
 from collections.abc import Callable, Mapping
@@ -92,7 +93,7 @@ class Recorder:
         try:
             doc["rig_config"] = jsonable(self.rig.config_snapshot())
             doc["limits"] = jsonable(self.rig.limits)
-        except Exception as exc:
+        except Exception as exc:  # noqa: BLE001 - a config snapshot failing is recorded in the document
             doc["rig_config_error"] = str(exc)
         return doc
 
@@ -214,11 +215,9 @@ class Recorder:
                 if final_state is RunState.COMPLETED:
                     final_state, reason = RunState.FAILED, f"closing {what} failed: {type(exc).__name__}: {exc}"
         samples = self.writer.rows_written if self.writer is not None else 0
-        try:
+        with contextlib.suppress(DatabaseWriteError):  # logged; the state below is kept in memory all the same
             self.update_row(samples=samples, can_log_frames_flushed=self.can_log.frames_committed if self.can_log
                             else 0)
-        except DatabaseWriteError:
-            pass  # logged; the state below is kept in memory all the same
         try:
             if self.router is not None:
                 self.router.emit("stop", {"exit_status": final_state.value, "reason": reason, "num_samples": samples,

@@ -10,6 +10,7 @@ No space left on device``.
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import os
 from pathlib import Path
@@ -55,10 +56,8 @@ def replace_durably(tmp: Path, path: Path) -> None:
 
 def remove_quietly(path: Path) -> None:
     """Remove a partial temporary file after a failed write (frees the space it took)."""
-    try:
+    with contextlib.suppress(OSError):
         path.unlink()
-    except OSError:
-        pass
 
 
 def write_bytes_durably(path: Path, data: bytes, store: str) -> None:

@@ -3,6 +3,7 @@ RIG_STATUS beacon. (A module of its own, not conftest, so it can be imported by 
 
 from __future__ import annotations
 
+import contextlib
 import os
 import threading
 import time
@@ -112,10 +113,8 @@ class AmplifierResponder:
 
     def close(self) -> None:
         for fd in (self.master_fd, self._slave_fd):
-            try:
+            with contextlib.suppress(OSError):
                 os.close(fd)
-            except OSError:
-                pass
 
 
 class StatusBeacon:

@@ -148,7 +148,7 @@ def test_stale_status(setup):
     clock.now += 0.02
     interlocks.check_timeouts()
     (fault, _, _), = trips
-    assert "no RIG_STATUS for 0.210 s (limit status_timeout_s = 0.200 s)" == fault.reason
+    assert fault.reason == "no RIG_STATUS for 0.210 s (limit status_timeout_s = 0.200 s)"
 
 
 def test_disarmed_checks_never_trip(setup):

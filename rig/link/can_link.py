@@ -30,6 +30,7 @@ import cantools
 
 from rig.link.errors import FaultCallback, LinkError, ignore_fault
 from rig.protocol.dbc import load_database
+from rig.protocol.enums import HostState
 
 BUS_ERROR = "BUS_ERROR"
 READER_DEAD = "READER_DEAD"
@@ -38,7 +39,7 @@ LISTENER_ERROR = "LISTENER_ERROR"
 LISTENER_POLL_S = 0.005
 """The listener thread looks for queued frames this often, s (frames reach a log <= 5 ms late)."""
 
-HOST_IDLE, HOST_RUNNING, HOST_FAULT = 0, 1, 2
+HOST_IDLE, HOST_RUNNING, HOST_FAULT = int(HostState.IDLE), int(HostState.RUNNING), int(HostState.FAULT)
 
 
 

@@ -18,6 +18,7 @@ Two senders with one interface (``start``, ``stop``, ``feed``, ``alive``, ``max_
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -128,10 +129,8 @@ class HeartbeatProcess:
         self._stopping = True
         process, self._process = self._process, None
         if process is not None:
-            try:
+            with contextlib.suppress(OSError):
                 process.stdin.close()
-            except OSError:
-                pass
             try:
                 process.wait(1.0)
             except subprocess.TimeoutExpired:
@@ -149,10 +148,8 @@ class HeartbeatProcess:
         process = self._process
         if process is None:
             return
-        try:
+        with contextlib.suppress(BlockingIOError, OSError, ValueError):  # a child that does not read is stalled or dead: the monitor reports it
             os.write(process.stdin.fileno(), bytes((host_state & 0xFF,)))
-        except (BlockingIOError, OSError, ValueError):
-            pass  # a child that does not read is stalled or dead: the monitor reports it
 
     # -- state -----------------------------------------------------------------------------------
     @property

@@ -18,6 +18,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import threading
 import time
@@ -142,10 +143,8 @@ class CanLink:
                 thread.join(timeout=1.0)
         bus, self._bus = self._bus, None
         if bus is not None:
-            try:
+            with contextlib.suppress(Exception):  # closing must not raise
                 bus.shutdown()
-            except Exception:  # noqa: BLE001 - closing must not raise
-                pass
         dispatcher, self._dispatcher = self._dispatcher, None
         if dispatcher is not None:
             self._dispatch_stop.set()  # the thread delivers what is queued, then ends
@@ -363,7 +362,5 @@ class CanLink:
                 self._report(HEARTBEAT_DEAD, f"heartbeat thread died: {type(exc).__name__}: {exc}", None)
 
     def _report(self, code: str, reason: str, value: float | None) -> None:
-        try:
+        with contextlib.suppress(Exception):  # the callback must not kill the caller
             self.on_fault(code, reason, value)
-        except Exception:  # noqa: BLE001 - the callback must not kill the caller
-            pass

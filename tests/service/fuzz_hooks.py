@@ -113,9 +113,9 @@ def shorten(sequence: Any) -> None:
         excitation = step.get("excitation")
         cycles = sum(step.get(k, d) for k, d in (("cycles", 5), ("warmup_cycles", 2))
                      if isinstance(step.get(k, d), int))
-        if isinstance(excitation, dict) and isinstance(excitation.get("frequency_hz"), (int, float)):
-            if 0 < excitation["frequency_hz"] < cycles / STEP_MAX_S:
-                excitation["frequency_hz"] = cycles / STEP_MAX_S
+        if isinstance(excitation, dict) and isinstance(excitation.get("frequency_hz"), (int, float)) \
+                and 0 < excitation["frequency_hz"] < cycles / STEP_MAX_S:
+            excitation["frequency_hz"] = cycles / STEP_MAX_S
 
 
 @schemathesis.hook
@@ -157,17 +157,18 @@ def before_call(context, case, kwargs) -> None:
                 body["sequence_id"] = swap("sequence_id", body["sequence_id"], salt, KNOWN["sequence_id"])
         if path.endswith("/validations") and "identification_id" in body:
             body["identification_id"] = swap("job_id", body["identification_id"], salt, KNOWN["job_id"])
-        if path.endswith("/identifications") and isinstance(body.get("sources"), list):
-            if zlib.crc32(f"{salt}{body['sources']}".encode()) % 8 == 0:  # a real run, a light model; rarely,
-                # as every such job waits for the one job worker (16 waiting at most: then 503)
-                body.update(sources=[KNOWN["run_id"]], model="viscous")
+        # a real run, a light model; rarely, as every such job waits for the one job worker (16 waiting at
+        # most: then 503)
+        if path.endswith("/identifications") and isinstance(body.get("sources"), list) \
+                and zlib.crc32(f"{salt}{body['sources']}".encode()) % 8 == 0:
+            body.update(sources=[KNOWN["run_id"]], model="viscous")
 
 
 def queue_full(response: Any) -> bool:
     """The job runner's backpressure: 503 while ``Settings.job_queue_limit`` jobs wait (no job made)."""
     try:
         body = response.json()
-    except Exception:
+    except Exception:  # noqa: BLE001 - any body that is not JSON is not the runner's 503
         return False
     return (response.status_code == 503 and isinstance(body, dict)
             and str(body.get("detail", "")).startswith("the job queue is full"))
@@ -193,7 +194,7 @@ def after_call(context, case, response) -> None:
               "run_id": (case.path_parameters or {}).get("run_id"), "elapsed_s": round(response.elapsed, 3)}
     try:
         payload = response.json()
-    except Exception:  # not JSON (CSV, PNG, Parquet, MF4)
+    except Exception:  # noqa: BLE001 - not JSON (CSV, PNG, Parquet, MF4)
         payload = None
     with lock:
         seen.update(ids_in(payload))

@@ -4,7 +4,8 @@
   ``import m._x``); the packages, tests/ and bench/ are scanned;
 - no import cycle among the packages' modules (module-level and function-local imports alike,
   except under ``if TYPE_CHECKING:``);
-- every numba kernel is compiled under the one cache policy (``pzdrig.numba_cache.cached_njit``).
+- every numba kernel is compiled under the one cache policy (``pzdrig.numba_cache.cached_njit``);
+- no tracked .py file of the packages, tests/ or bench/ has more than 400 lines (issue 11).
 
 The rules are checked per area (a top-level folder; rig/sim/ and each tests/ folder on their own), so a
 failure names the area that broke it.
@@ -16,6 +17,8 @@ import ast
 import graphlib
 import importlib
 import re
+import shutil
+import subprocess
 import textwrap
 from dataclasses import dataclass
 from functools import cached_property
@@ -323,3 +326,50 @@ def test_sql_checker_finds_statements_in_strings_and_f_strings():
         g = "INSERT OR REPLACE INTO steps"
         '''))
     assert [line for line, _ in sql_strings(tree)] == [3, 4, 5, 7, 8, 10]
+
+
+# -- no module over 400 lines (issue 11) -----------------------------------------------------------
+
+MAX_MODULE_LINES = 400
+
+
+def tracked_py_files(root: Path, folders=(*PACKAGES, *HELPER_FOLDERS)) -> list[Path]:
+    """The .py files git tracks under ``folders`` of ``root`` that exist in the working tree; every .py
+    file under them when ``root`` is not a git checkout (or git is absent)."""
+    try:
+        listed = subprocess.run(["git", "-C", str(root), "ls-files", "-z", "--", *folders], capture_output=True,
+                                text=True, check=True, timeout=60).stdout.split("\0")
+    except (OSError, subprocess.CalledProcessError):
+        listed = [str(p.relative_to(root)) for f in folders for p in (root / f).rglob("*.py")]
+    return sorted(root / rel for rel in listed if rel.endswith(".py") and (root / rel).is_file())
+
+
+def long_modules(root: Path, paths: list[Path], limit: int = MAX_MODULE_LINES) -> list[str]:
+    """'path: N lines' for every file of ``paths`` with more than ``limit`` lines."""
+    counts = ((p, len(p.read_text().splitlines())) for p in paths)
+    return [f"{p.relative_to(root)}: {n} lines" for p, n in counts if n > limit]
+
+
+def test_no_module_over_400_lines():
+    files = tracked_py_files(ROOT)
+    assert any(p.name == "test_architecture.py" for p in files), "the file list is empty or wrong"
+    long = long_modules(ROOT, files)
+    assert long == [], f"modules over {MAX_MODULE_LINES} lines:\n" + "\n".join(long)
+
+
+def test_line_checker_lists_the_long_tracked_files(tmp_path):
+    """On a small git checkout: a tracked file over the limit is listed with its count, one at the limit
+    and an untracked or a non-.py one are not; without git metadata every .py file counts."""
+    (tmp_path / "pkg").mkdir()
+    files = {"pkg/long.py": 401, "pkg/ok.py": 400, "pkg/notes.txt": 900, "pkg/untracked.py": 500}
+    for rel, lines in files.items():
+        (tmp_path / rel).write_text("x = 1\n" * lines)
+    git = ["git", "-C", str(tmp_path), "-c", "user.name=t", "-c", "user.email=t@t"]
+    subprocess.run([*git, "init", "-q"], check=True)
+    subprocess.run([*git, "add", "pkg/long.py", "pkg/ok.py", "pkg/notes.txt"], check=True)
+    tracked = tracked_py_files(tmp_path, ("pkg",))
+    assert [p.name for p in tracked] == ["long.py", "ok.py"]
+    assert long_modules(tmp_path, tracked) == ["pkg/long.py: 401 lines"]
+    shutil.rmtree(tmp_path / ".git")
+    assert long_modules(tmp_path, tracked_py_files(tmp_path, ("pkg",))) == [
+        "pkg/long.py: 401 lines", "pkg/untracked.py: 500 lines"]

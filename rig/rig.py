@@ -1,8 +1,9 @@
 """The ``Rig`` facade: one object that connects to a rig (real or simulated) and keeps it safe.
 
-Threads: the CAN reader (decode + interlock checks + sample listeners), the CAN frame listeners,
-the heartbeat (a child process of its own on buses that allow it, else the CanLink's thread),
-a supervisor (staleness checks and heartbeat feed every 5 ms) and an amplifier worker (zeroing on a trip, status poll).
+Threads: the CAN reader (decode + interlock checks + sample listeners), the CAN frame listeners
+(both ``CanLink``), the heartbeat (``rig.drivers.heartbeat``: a child process of its own on buses
+that allow it, else a thread), the ``Supervisor`` (staleness checks and heartbeat feed every 5 ms)
+and the ``AmplifierWorker`` (zeroing on a trip, status poll, the ``VoltageCache``).
 A trip sends the actuator command at once from the thread that detected it and hands the
 amplifier's 0 V to the worker, so the reader is never blocked on serial I/O.
 """
@@ -18,37 +19,26 @@ from typing import Any
 
 import can
 
+from rig.amplifier_worker import AmplifierWorker
 from rig.config import RigConfig, RigLimits
-from rig.drivers.actuator import (
-    ESTOP_SOURCE_HOST,
-    ESTOP_SOURCE_INTERLOCK,
-    HydraulicActuator,
-    RigFaultFrame,
-    StatusFrame,
-)
+from rig.drivers.actuator import ESTOP_SOURCE_HOST, HydraulicActuator, RigFaultFrame, StatusFrame
 from rig.drivers.amplifier import PiezoAmplifier
-from rig.drivers.heartbeat import HeartbeatProcess, ThreadHeartbeat, wants_process
+from rig.drivers.heartbeat import HOST_FAULT, HOST_IDLE, HOST_RUNNING, heartbeat_for
+from rig.errors import RigError, RigFaulted
 from rig.interlocks import Interlocks, Reaction
-from rig.link.can_link import HOST_FAULT, HOST_IDLE, HOST_RUNNING, CanLink
+from rig.link.can_link import CanLink
 from rig.link.errors import LinkError
 from rig.link.serial_link import SerialLink
 from rig.protocol.amplifier_lines import AmplifierCommandError
 from rig.protocol.dbc import dbc_sha256
 from rig.protocol.enums import RigState
 from rig.records import UNKNOWN_RIG_STATE, Fault, FaultCode, RigStatus, Sample
+from rig.sine_limits import check_sine
+from rig.supervisor import Supervisor
+from rig.trip import TripReaction
+from rig.voltage_cache import VoltageCache
 
 __all__ = ["Rig", "RigError", "RigFaulted", "Sample", "Fault", "RigStatus"]
-
-VOLTAGE_POLL_MARGIN_V = 2.0
-"""Measured voltage beyond the configured limits by more than this trips VOLTAGE_LIMIT, V."""
-
-
-class RigError(RuntimeError):
-    """The rig cannot do what was asked (not connected, no answer...)."""
-
-
-class RigFaulted(RigError):
-    """A command was refused because faults are latched; call ``reset_faults()`` first."""
 
 
 class Rig:
@@ -57,43 +47,31 @@ class Rig:
     def __init__(self, config: RigConfig) -> None:
         self.config = config
         self._limits = config.limits
-        self._link = CanLink(config.can.bus_kwargs(), heartbeat_period_s=config.heartbeat_period_s,
-                             on_fault=self._on_link_fault)
-        if wants_process(config.can.interface, config.heartbeat_process):
-            self._heartbeat: HeartbeatProcess | ThreadHeartbeat = HeartbeatProcess(
-                config.can.bus_kwargs(), config.heartbeat_period_s, config.heartbeat_host_timeout_s,
-                on_fault=self._on_link_fault, rt_priority=config.heartbeat_rt_priority)
-        else:
-            self._heartbeat = ThreadHeartbeat(self._link)
+        self._link = CanLink(config.can.bus_kwargs(), on_fault=self._on_link_fault)
+        self._heartbeat = heartbeat_for(config, self._link, on_fault=self._on_link_fault)
         self._serial = SerialLink(config.amplifier_url, baudrate=config.amplifier_baudrate,
                                   timeout_s=config.amplifier_timeout_s, on_fault=self._on_link_fault)
         self.actuator = HydraulicActuator(self._link)
         self.amplifier = PiezoAmplifier(self._serial, self._limits.voltage_min_v, self._limits.voltage_max_v)
-        self.interlocks = Interlocks(self._limits, config.sample_rate_hz, self._trip)
+        self.interlocks = Interlocks(self._limits, config.sample_rate_hz, lambda *trip: self._reaction(*trip))
         self._check_sample = self.interlocks.check_sample
         self.actuator.on_sample = self._on_sample
         self.actuator.on_status = self._on_status
         self.actuator.on_rig_fault = self._on_rig_fault
         self.actuator.on_invalid_frame = lambda reason: self.interlocks.report(FaultCode.FRAME_INVALID, reason)
         self._sample_listeners: list[Callable[[Sample], None]] = []
-        self._fault_listeners: list[Callable[[Fault], None]] = []
         self._connected = False
         self._closing = threading.Event()
-        self._amp_zero_request = threading.Event()
-        self._amp_recovery = threading.RLock()  # a failed zero closes the port; reset_faults reopens it
-        self._zeroing = False  # re-entry guard: a failing zero reports AMPLIFIER_LOST, which trips again
-        self._workers_running = False
-        self._relinking = False
-        self._threads: list[threading.Thread] = []
-        self._voltage_setpoint_v = 0.0
+        self._voltages = VoltageCache()
+        self._amp_worker = AmplifierWorker(self.amplifier, self._serial, self.interlocks, lambda: self._limits,
+                                           self._voltages, config.amplifier_poll_period_s, self._closing)
+        self._reaction = TripReaction(self.actuator, self._heartbeat, self._amp_worker)
+        self._supervisor = Supervisor(self.interlocks, self._link, self._heartbeat, self._closing)
         self._sample_rate_hz = config.sample_rate_hz
         self._amplifier_identity: dict[str, str] = {}
-        self._measured_voltage: tuple[float, float] = (math.nan, -math.inf)  # (V, time.monotonic())
-        self._voltage_asked_s = -math.inf
-        self._voltage_lock = threading.Lock()
         self.last_sample: Sample | None = None
         self.safe_state_reason = ""
-        self.trip_latencies_s: list[float] = []
+        self.trip_latencies_s = self._reaction.latencies_s
         """Sample arrival -> stop command sent, s, for every sample-triggered trip."""
 
     @classmethod
@@ -112,7 +90,7 @@ class Rig:
         self.actuator.latest_status = None  # wait for a fresh RIG_STATUS (also on a reconnect)
         try:
             self._link.open()
-            self._link.host_state = HOST_IDLE
+            self._heartbeat.host_state = HOST_IDLE
             self._heartbeat.start()
             deadline = time.monotonic() + status_timeout_s
             while self.actuator.latest_status is None:
@@ -134,25 +112,20 @@ class Rig:
         self._connected = True
         self.interlocks.expect_status(True)
         self.configure_sampling(self._sample_rate_hz)
-        self._threads = [threading.Thread(target=self._supervise, name="pzdrig-rig-supervisor", daemon=True),
-                         threading.Thread(target=self._amplifier_worker, name="pzdrig-amplifier", daemon=True)]
-        for thread in self._threads:
-            thread.start()
-        self._workers_running = True
+        self._supervisor.start()
+        self._amp_worker.start()
 
     def close(self) -> None:
         """safe_state(), then stop threads and close links (idempotent, never raises)."""
         if self._connected:
             self.safe_state("rig closed")
         self._connected = False
-        self._workers_running = False
         self._closing.set()
         self.interlocks.expect_status(False)
         self.interlocks.expect_samples(None)
         self._heartbeat.stop()  # before the supervisor stops feeding it: an orderly stop, not a fault
-        for thread in self._threads:
-            thread.join(timeout=2.0)
-        self._threads = []
+        self._supervisor.join()
+        self._amp_worker.join()
         self._link.close()
         self._serial.close()
 
@@ -174,7 +147,7 @@ class Rig:
 
     def add_fault_listener(self, cb: Callable[[Fault], None]) -> None:
         """``cb(fault)`` after the safe reaction was started, on the thread that detected it."""
-        self._fault_listeners = [*self._fault_listeners, cb]
+        self._reaction.fault_listeners = [*self._reaction.fault_listeners, cb]
 
     def add_frame_listener(self, listener: can.Listener) -> None:
         """Raw CAN traffic (received and sent), e.g. ``can.Logger("run/can.blf")``."""
@@ -194,7 +167,7 @@ class Rig:
 
     def disable_hydraulics(self) -> None:
         self.actuator.disable_hydraulics()
-        self._link.host_state = HOST_FAULT if self.interlocks.tripped else HOST_IDLE
+        self._heartbeat.host_state = HOST_FAULT if self.interlocks.tripped else HOST_IDLE
 
     def configure_sampling(self, sample_rate_hz: float) -> None:
         """SAMPLE stream at 1…5000 Hz (whole Hz); restarts counter and staleness tracking."""
@@ -209,32 +182,32 @@ class Rig:
         if voltage_v != 0.0:
             self._require_no_faults("set_voltage")
         self.amplifier.set_voltage(voltage_v)
-        self._voltage_setpoint_v = voltage_v
+        self._amp_worker.setpoint_v = voltage_v
         if voltage_v != 0.0:
             self.amplifier.output_on()
 
     def wait_voltage_settled(self, tolerance_v: float = 0.5, timeout_s: float = 5.0) -> float:
         """Wait until the measured voltage is within ``tolerance_v`` of the setpoint; returns it, V."""
         asked = time.monotonic()
-        measured = self.amplifier.wait_voltage_settled(self._voltage_setpoint_v, tolerance_v, timeout_s)
-        return self._remember_voltage(measured, asked)
+        measured = self.amplifier.wait_voltage_settled(self._amp_worker.setpoint_v, tolerance_v, timeout_s)
+        return self._voltages.remember(measured, asked)
 
     def measured_voltage_v(self) -> float:
         """Ask the amplifier now (one serial round trip), V. For tagging and displays use the cached
         ``last_measured_voltage_v``, which the amplifier worker refreshes every poll period."""
         asked = time.monotonic()
-        return self._remember_voltage(self.amplifier.measured_voltage_v(), asked)
+        return self._voltages.remember(self.amplifier.measured_voltage_v(), asked)
 
     @property
     def last_measured_voltage_v(self) -> float:
         """Latest measured stack voltage (amplifier worker poll, ``amplifier_poll_period_s``, or the
         last explicit query), V; NaN before the first measurement. No serial I/O."""
-        return self._measured_voltage[0]
+        return self._voltages.voltage_v
 
     @property
     def last_measured_voltage_age_s(self) -> float:
         """Age of ``last_measured_voltage_v``, s (inf before the first measurement)."""
-        return time.monotonic() - self._measured_voltage[1]
+        return self._voltages.age_s
 
     @property
     def heartbeat_max_interval_s(self) -> float:
@@ -253,7 +226,7 @@ class Rig:
         return {"reader_alive": link.reader_alive, "heartbeat_alive": heartbeat.alive,
                 "heartbeat_mode": heartbeat.mode, "heartbeat_pid": heartbeat.pid,
                 "heartbeat_scheduling": heartbeat.scheduling,
-                "heartbeat_period_s": link.heartbeat_period_s,
+                "heartbeat_period_s": heartbeat.period_s,
                 "heartbeat_max_interval_s": heartbeat.max_interval_s,
                 "frames_received": link.frames_received, "listener_frames_dropped": link.frames_dropped,
                 "channel_info": link.channel_info}
@@ -261,32 +234,24 @@ class Rig:
     def start_sine(self, amplitude_m: float, frequency_hz: float, offset_m: float = 0.0, cycles: int = 0) -> None:
         """Sine about ``offset_m``; refused (ValueError naming the limit) if the peak stroke or peak
         velocity 2·π·f·A would exceed the limits, or (RigFaulted) while faults are latched."""
-        limits = self._limits
-        peak_m = abs(offset_m) + abs(amplitude_m)
-        if peak_m > limits.stroke_limit_m:
-            raise ValueError(f"|offset_m| + amplitude_m = {peak_m * 1e3:.2f} mm exceeds stroke_limit_m = "
-                             f"{limits.stroke_limit_m * 1e3:.2f} mm")
-        peak_velocity = 2 * math.pi * frequency_hz * abs(amplitude_m)
-        if peak_velocity > limits.velocity_limit_m_s:
-            raise ValueError(f"peak velocity 2·π·f·A = {peak_velocity:.4f} m/s exceeds velocity_limit_m_s = "
-                             f"{limits.velocity_limit_m_s:.4f} m/s")
+        check_sine(self._limits, amplitude_m, frequency_hz, offset_m)
         self._require_no_faults("start_sine")
         self.actuator.start_sine(amplitude_m, frequency_hz, offset_m, cycles)
-        self._link.host_state = HOST_RUNNING
+        self._heartbeat.host_state = HOST_RUNNING
 
     def hold(self) -> None:
         self.actuator.hold()
-        self._link.host_state = HOST_FAULT if self.interlocks.tripped else HOST_IDLE
+        self._heartbeat.host_state = HOST_FAULT if self.interlocks.tripped else HOST_IDLE
 
     def ramp_to_neutral(self) -> None:
         self.actuator.ramp_to_neutral()
-        self._link.host_state = HOST_FAULT if self.interlocks.tripped else HOST_IDLE
+        self._heartbeat.host_state = HOST_FAULT if self.interlocks.tripped else HOST_IDLE
 
     def estop(self, reason: str) -> None:
         """ESTOP frame at once, then amplifier 0 V + output off; records fault ESTOP. Never raises."""
         with contextlib.suppress(Exception):  # the link records BUS_ERROR; go on to the amplifier
             self.actuator.estop(ESTOP_SOURCE_HOST)
-        self._zero_amplifier()
+        self._amp_worker.zero()
         with contextlib.suppress(Exception):  # recording the fault must not undo an e-stop already sent
             self.interlocks.report(FaultCode.ESTOP, f"estop requested: {reason}", reaction=Reaction.NONE)
 
@@ -294,12 +259,12 @@ class Rig:
         """Actuator ramp to neutral + amplifier 0 V, output off. Never raises; tries both devices.
         (No waveform command while the rig reports FAULT/DISABLED: it has stopped by itself.)"""
         try:
-            if not self._rig_already_stopped():
+            if not self._reaction.rig_already_stopped():
                 self.actuator.ramp_to_neutral()
         except Exception:  # noqa: BLE001
             pass
-        self._zero_amplifier()
-        self._link.host_state = HOST_FAULT if self.interlocks.tripped else HOST_IDLE
+        self._amp_worker.zero()
+        self._heartbeat.host_state = HOST_FAULT if self.interlocks.tripped else HOST_IDLE
         self.safe_state_reason = reason
 
     def reset_faults(self, confirm_timeout_s: float = 1.0) -> None:
@@ -307,18 +272,8 @@ class Rig:
         restarts a dead reader/heartbeat and reopens a lost amplifier port. Waits for a RIG_STATUS
         confirming DISABLED, so rig faults reported before the reset are not re-latched after it."""
         if not self._link.reader_alive or not self._heartbeat.alive:
-            self._relinking = True  # the supervisor must not report the heartbeat we are restarting
-            try:
-                self._heartbeat.stop()
-                self._link.close()
-                self._link.open()
-                self._heartbeat.start()
-            finally:
-                self._relinking = False
-        with self._amp_recovery:
-            self._amp_zero_request.clear()
-            if not self._serial.is_open:
-                self._serial.open()
+            self._supervisor.relink()
+        self._amp_worker.reopen()
         disabled_at = self.actuator.disable_hydraulics()
         deadline = disabled_at + confirm_timeout_s
         while True:  # fault frames sent before the disable arrive before this status (bus order)
@@ -331,7 +286,7 @@ class Rig:
             time.sleep(0.002)
         self.amplifier.clear_faults()
         self.interlocks.reset(rig_fault_bits=status.fault_bits)
-        self._link.host_state = HOST_IDLE
+        self._heartbeat.host_state = HOST_IDLE
 
     # -- state -----------------------------------------------------------------------------------
     def status(self) -> RigStatus:
@@ -410,106 +365,3 @@ class Rig:
 
     def _on_link_fault(self, code: str, reason: str, value: float | None) -> None:
         self.interlocks.report(code, reason, value)
-
-    def _rig_already_stopped(self) -> bool:
-        """The rig controller reports FAULT (it stopped by itself) or DISABLED (servo valve closed):
-        it refuses waveform commands there, so none is sent (ESTOP is always sent)."""
-        status = self.actuator.latest_status
-        return status is not None and status.state in (RigState.FAULT.name, RigState.DISABLED.name)
-
-    def _trip(self, fault: Fault, reaction: Reaction, sample_time_s: float | None) -> None:
-        sent: float | None = None
-        try:
-            if reaction is Reaction.ESTOP:
-                sent = self.actuator.estop(ESTOP_SOURCE_INTERLOCK)
-            elif self._rig_already_stopped():
-                pass
-            elif reaction is Reaction.RAMP_TO_NEUTRAL:
-                sent = self.actuator.ramp_to_neutral()
-            elif reaction is Reaction.HOLD:
-                sent = self.actuator.hold()
-        except Exception:  # noqa: BLE001 - the link records BUS_ERROR itself
-            pass
-        self._link.host_state = HOST_FAULT
-        if sent is not None and sample_time_s is not None:
-            self.trip_latencies_s.append(sent - sample_time_s)
-        if self._workers_running and not self._closing.is_set():
-            self._amp_zero_request.set()  # the worker does the serial I/O, never the reader
-        elif self._serial.is_open:
-            self._zero_amplifier()
-        # else: the port is not open (yet): connect() zeroes the amplifier when it opens it, and a
-        # closed line means the amplifier firmware has dropped to 0 V by itself
-        for cb in self._fault_listeners:
-            with contextlib.suppress(Exception):  # a listener must not stop the next one
-                cb(fault)
-
-    def _remember_voltage(self, voltage_v: float, asked_s: float) -> float:
-        """Cache a measurement unless a query started later is already cached (two threads ask)."""
-        with self._voltage_lock:
-            if asked_s >= self._voltage_asked_s:
-                self._voltage_asked_s = asked_s
-                self._measured_voltage = (float(voltage_v), time.monotonic())  # one tuple for readers
-        return voltage_v
-
-    def _zero_amplifier(self) -> bool:
-        """Amplifier 0 V + output off; on failure close the port (the firmware drops to 0 V on hang-up)."""
-        with self._amp_recovery:
-            if self._zeroing:
-                return False
-            self._zeroing = True
-            try:
-                errors = self.amplifier.zero()
-            except Exception as exc:  # noqa: BLE001
-                errors = [exc]
-            finally:
-                self._zeroing = False
-            if errors:
-                self._serial.close()
-                return False
-        self._voltage_setpoint_v = 0.0
-        return True
-
-    def _supervise(self) -> None:
-        while not self._closing.wait(0.005):
-            try:
-                self.interlocks.check_timeouts()
-                if self._link.reader_alive:  # no feed without a reader: the heartbeat process stops
-                    self._heartbeat.feed(self._link.host_state)
-                    if not self._heartbeat.alive and not (self._relinking or self._closing.is_set()):
-                        self.interlocks.report(FaultCode.HEARTBEAT_DEAD, self._heartbeat.death_reason())
-            except Exception as exc:  # noqa: BLE001 - never silent
-                self.interlocks.report(FaultCode.READER_DEAD, f"rig supervisor error: {type(exc).__name__}: {exc}")
-
-    def _amplifier_worker(self) -> None:
-        poll_period = self.config.amplifier_poll_period_s
-        while not self._closing.is_set():
-            if self._amp_zero_request.wait(poll_period):
-                self._amp_zero_request.clear()
-                if self._serial.is_open:
-                    self._zero_amplifier()
-                continue
-            if self._closing.is_set() or not self._serial.is_open:
-                continue
-            try:
-                self._poll_amplifier()
-            except AmplifierCommandError as exc:
-                self.interlocks.report(FaultCode.AMPLIFIER_FAULT, f"amplifier poll failed: {exc}")
-            except LinkError:
-                pass  # SerialLink reported AMPLIFIER_LOST
-            except Exception as exc:  # noqa: BLE001
-                self.interlocks.report(FaultCode.AMPLIFIER_FAULT, f"amplifier poll error: {type(exc).__name__}: {exc}")
-
-    def _poll_amplifier(self) -> None:
-        status = self.amplifier.status()
-        if status.fault_latched:
-            code, text = self.amplifier.fault()
-            self.interlocks.report(FaultCode.AMPLIFIER_FAULT, f"amplifier fault {code}: {text!r} (STAT? = {status.bits})",
-                                   float(code))
-        asked = time.monotonic()
-        measured = self._remember_voltage(self.amplifier.measured_voltage_v(), asked)
-        low = self._limits.voltage_min_v - VOLTAGE_POLL_MARGIN_V
-        high = self._limits.voltage_max_v + VOLTAGE_POLL_MARGIN_V
-        if not (low <= measured <= high):
-            self.interlocks.report(FaultCode.VOLTAGE_LIMIT, f"measured amplifier voltage {measured:.2f} V outside "
-                                   f"voltage_min_v…voltage_max_v = {self._limits.voltage_min_v}…"
-                                   f"{self._limits.voltage_max_v} V (±{VOLTAGE_POLL_MARGIN_V} V)", measured)

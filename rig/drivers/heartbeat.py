@@ -1,7 +1,8 @@
 """The host heartbeat: HEARTBEAT every ``period_s`` while the host is alive (the rig trips after 0.1 s).
 
-Two senders with one interface (``start``, ``stop``, ``feed``, ``alive``, ``max_interval_s``,
-``death_reason``):
+Two senders with one interface (``start``, ``stop``, ``host_state``, ``feed``, ``alive``,
+``max_interval_s``, ``death_reason``). The frame: an 8-bit counter and the host state (``HOST_IDLE``,
+``HOST_RUNNING``, ``HOST_FAULT``, the DBC's host_state table), which the ``Rig`` sets in ``host_state``.
 
 - ``HeartbeatProcess``: a child process (``rig.drivers.heartbeat_child``) with a CAN bus handle of
   its own. It shares no GIL with the host, so a busy or descheduled host thread cannot stretch the
@@ -13,7 +14,11 @@ Two senders with one interface (``start``, ``stop``, ``feed``, ``alive``, ``max_
   (socketcan, socketcand, kvaser: ``PROCESS_INTERFACES``). It asks for real-time scheduling
   (``rt_priority``, see ``heartbeat_child``): under CPU load a normally scheduled process waits
   for a CPU for longer than the watchdog allows.
-- ``ThreadHeartbeat``: the ``CanLink``'s own heartbeat thread (in-process buses such as ``virtual``).
+- ``ThreadHeartbeat``: a heartbeat thread in the host process (in-process buses such as ``virtual``),
+  sending through ``CanLink.send``. Each beat it asks ``CanLink.check_reader()`` first: with the
+  reader gone (reported as READER_DEAD) it stops beating, so the rig firmware stops the actuator by
+  itself; it also ends, quietly, when the link is closed. A failed send is BUS_ERROR (once per run
+  of failures); an exception that ends the thread is HEARTBEAT_DEAD.
 """
 
 from __future__ import annotations
@@ -28,10 +33,15 @@ import tempfile
 import threading
 import time
 
-from rig.link.can_link import CanLink
+import can
+
+from rig.config import RigConfig
+from rig.link.can_link import BUS_ERROR, CanLink
 from rig.link.errors import FaultCallback, LinkError, ignore_fault
+from rig.protocol.enums import HostState
 
 HEARTBEAT_DEAD = "HEARTBEAT_DEAD"
+HOST_IDLE, HOST_RUNNING, HOST_FAULT = int(HostState.IDLE), int(HostState.RUNNING), int(HostState.FAULT)
 PROCESS_INTERFACES = frozenset({"socketcan", "socketcand", "kvaser"})
 """python-can interfaces on which a second process can open the same channel."""
 
@@ -41,31 +51,58 @@ def wants_process(interface: str | None, setting: bool | None) -> bool:
     return setting if setting is not None else interface in PROCESS_INTERFACES
 
 
+def heartbeat_for(config: RigConfig, link: CanLink, on_fault: FaultCallback = ignore_fault) -> Heartbeat:
+    """The heartbeat ``config`` asks for: a ``HeartbeatProcess`` if ``wants_process``, else a
+    ``ThreadHeartbeat`` on ``link``; both report to ``on_fault``."""
+    if wants_process(config.can.interface, config.heartbeat_process):
+        return HeartbeatProcess(config.can.bus_kwargs(), config.heartbeat_period_s, config.heartbeat_host_timeout_s,
+                                on_fault=on_fault, rt_priority=config.heartbeat_rt_priority)
+    return ThreadHeartbeat(link, config.heartbeat_period_s, on_fault=on_fault)
+
+
 class ThreadHeartbeat:
-    """The heartbeat thread inside ``CanLink`` (same GIL as the host); ``feed`` is not needed."""
+    """HEARTBEAT from a thread of the host process (same GIL as the host); see the module docstring."""
 
     mode = "thread"
     scheduling = "a thread of the host process"
 
-    def __init__(self, link: CanLink) -> None:
+    def __init__(self, link: CanLink, period_s: float = 0.02, on_fault: FaultCallback = ignore_fault) -> None:
+        self.period_s = period_s
+        self.on_fault = on_fault
+        self.host_state = HOST_IDLE
+        """Host state in the next beat (``HOST_IDLE``/``HOST_RUNNING``/``HOST_FAULT``)."""
+        self.max_interval_s = 0.0
+        """Longest time between two heartbeat sends so far, s (diagnostics: the rig trips at 0.1 s)."""
         self._link = link
+        self._counter = 0
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
 
     def start(self) -> None:
-        self._link.start_heartbeat()
+        """Start the thread (idempotent); LinkError if the link is not open."""
+        if not self._link.is_open:
+            raise LinkError("CAN link is not open")
+        if self.alive:
+            return
+        self._stop = threading.Event()  # one per thread: a thread still ending keeps its own
+        self._thread = threading.Thread(target=self._beat, args=(self._stop,), name="pzdrig-can-heartbeat",
+                                        daemon=True)
+        self._thread.start()
 
     def stop(self) -> None:
-        """Nothing to do: ``CanLink.close()`` stops the thread."""
+        """Stop the thread and wait up to 1 s for it (idempotent)."""
+        self._stop.set()
+        thread, self._thread = self._thread, None
+        if thread is not None and thread is not threading.current_thread():
+            thread.join(timeout=1.0)
 
     def feed(self, host_state: int) -> None:
-        """The thread reads ``CanLink.host_state`` itself."""
+        """Set ``host_state`` (a thread in the host process needs no "host alive" feed)."""
+        self.host_state = host_state
 
     @property
     def alive(self) -> bool:
-        return self._link.heartbeat_alive
-
-    @property
-    def max_interval_s(self) -> float:
-        return self._link.heartbeat_max_interval_s
+        return self._thread is not None and self._thread.is_alive()
 
     @property
     def pid(self) -> int | None:
@@ -73,6 +110,45 @@ class ThreadHeartbeat:
 
     def death_reason(self) -> str:
         return "heartbeat thread is not running (supervisor)"
+
+    def _beat(self, stop: threading.Event) -> None:
+        link, period = self._link, self.period_s
+        message = link.database.get_message_by_name("HEARTBEAT")
+        next_time = time.monotonic()
+        last_sent: float | None = None
+        send_failed = False
+        try:
+            while not stop.is_set():
+                if not link.check_reader():
+                    return  # no heartbeat without feedback (or the link closed): the rig stops by itself
+                data = message.encode({"heartbeat_counter": self._counter, "host_state": self.host_state})
+                try:
+                    sent = link.send(can.Message(arbitration_id=message.frame_id, data=data, is_extended_id=False),
+                                     timeout=period, report=False)
+                    if last_sent is not None and sent - last_sent > self.max_interval_s:
+                        self.max_interval_s = sent - last_sent
+                    last_sent = sent
+                    send_failed = False
+                except LinkError as exc:
+                    if not link.is_open:
+                        return  # closed under us: an orderly end, as ``CanLink.close()`` intends
+                    if not send_failed:
+                        self._report(BUS_ERROR, f"heartbeat send failed: {exc.__cause__ or exc}")
+                    send_failed = True
+                self._counter = (self._counter + 1) & 0xFF
+                next_time += period
+                delay = next_time - time.monotonic()
+                if delay < -period:  # far behind (process starved): resynchronise
+                    next_time = time.monotonic()
+                    delay = 0.0
+                stop.wait(max(delay, 0.0))
+        except BaseException as exc:  # noqa: BLE001 - any death is reported, never silent
+            if not stop.is_set():
+                self._report(HEARTBEAT_DEAD, f"heartbeat thread died: {type(exc).__name__}: {exc}")
+
+    def _report(self, code: str, reason: str) -> None:
+        with contextlib.suppress(Exception):  # the callback must not kill the heartbeat
+            self.on_fault(code, reason, None)
 
 
 class HeartbeatProcess:
@@ -89,6 +165,8 @@ class HeartbeatProcess:
         self.scheduling = "not started"
         """The child's scheduling policy as it reported it, e.g. ``SCHED_FIFO 10``."""
         self.on_fault = on_fault
+        self.host_state = HOST_IDLE
+        """Host state the ``Rig`` supervisor feeds to the child (``HOST_IDLE``/``HOST_RUNNING``/``HOST_FAULT``)."""
         self.max_interval_s = 0.0
         """Longest time between two heartbeat sends of the current child, s (reported by it)."""
         self._process: subprocess.Popen | None = None
@@ -203,3 +281,7 @@ class HeartbeatProcess:
             return ""
         handle.seek(0)
         return handle.read()[-500:].strip()
+
+
+Heartbeat = HeartbeatProcess | ThreadHeartbeat
+"""Either heartbeat (same interface)."""

@@ -6,13 +6,13 @@
   (the drivers, interlocks run here).
 - Raw frame listeners (``can.Logger``...) get every received frame and every frame sent with
   ``send_logged`` in the order the link saw them, through a queue drained by their own
-  ``pzdrig-can-listeners`` thread: neither the heartbeat nor the reader ever waits on a listener.
+  ``pzdrig-can-listeners`` thread: neither a sender nor the reader ever waits on a listener.
   A listener that raises is reported as fault ``LISTENER_ERROR`` and removed; a queue that overflows
   (listeners slower than the traffic for ``listener_queue_size`` frames) is ``LISTENER_ERROR`` too.
 - Reader death (an exception from ``bus.recv`` or a subscriber) is reported as fault
-  ``READER_DEAD``; a watchdog in the heartbeat thread also notices a reader thread that is gone.
-  A dead reader also stops the heartbeat, so the rig firmware stops the actuator on its own.
-- A heartbeat thread sends ``HEARTBEAT`` every ``heartbeat_period_s`` with an 8-bit counter.
+  ``READER_DEAD``; ``check_reader()`` (the heartbeat's watchdog) also notices a reader thread that
+  is gone. The heartbeat itself (content, period, host state) is the driver's:
+  ``rig.drivers.heartbeat``.
 - Error frames and ``CanError`` on send/receive are reported as fault ``BUS_ERROR``.
 """
 
@@ -31,17 +31,12 @@ import cantools
 
 from rig.link.errors import FaultCallback, LinkError, ignore_fault
 from rig.protocol.dbc import load_database
-from rig.protocol.enums import HostState
 
 BUS_ERROR = "BUS_ERROR"
 READER_DEAD = "READER_DEAD"
-HEARTBEAT_DEAD = "HEARTBEAT_DEAD"
 LISTENER_ERROR = "LISTENER_ERROR"
 LISTENER_POLL_S = 0.005
 """The listener thread looks for queued frames this often, s (frames reach a log <= 5 ms late)."""
-
-HOST_IDLE, HOST_RUNNING, HOST_FAULT = int(HostState.IDLE), int(HostState.RUNNING), int(HostState.FAULT)
-
 
 
 class _DropTcpChunkingWarnings(logging.Filter):
@@ -61,24 +56,21 @@ FrameHandler = Callable[[can.Message, float], None]
 
 
 class CanLink:
-    """A python-can bus with a supervised reader thread and a heartbeat sender."""
+    """A python-can bus with a supervised reader thread, frame listeners and a send lock."""
 
     def __init__(
         self,
         bus_kwargs: dict[str, Any] | None = None,
         *,
-        heartbeat_period_s: float = 0.02,
         on_fault: FaultCallback = ignore_fault,
         database: cantools.database.can.Database | None = None,
         recv_timeout_s: float = 0.05,
         listener_queue_size: int = 200_000,
     ) -> None:
         self.bus_kwargs: dict[str, Any] = dict(bus_kwargs or {})
-        self.heartbeat_period_s = heartbeat_period_s
         self.on_fault = on_fault
         self.database = database or load_database()
         self.recv_timeout_s = recv_timeout_s
-        self.host_state = HOST_IDLE
         self._bus: can.BusABC | None = None
         self._send_lock = threading.Lock()
         self._handlers: dict[int, FrameHandler] = {}
@@ -92,14 +84,9 @@ class CanLink:
         self._dispatcher: threading.Thread | None = None
         self._stopping = threading.Event()
         self._reader: threading.Thread | None = None
-        self._heartbeat: threading.Thread | None = None
         self._reader_death_reported = False
-        self._heartbeat_counter = 0
-        self._heartbeat_message = self.database.get_message_by_name("HEARTBEAT")
         self.reader_error: BaseException | None = None
         self.frames_received = 0
-        self.heartbeat_max_interval_s = 0.0
-        """Longest time between two heartbeat sends so far, s (diagnostics: the rig trips at 0.1 s)."""
 
     # -- lifecycle -------------------------------------------------------------------------------
     def open(self) -> None:
@@ -126,21 +113,12 @@ class CanLink:
                                                 name="pzdrig-can-listeners", daemon=True)
             self._dispatcher.start()
 
-    def start_heartbeat(self) -> None:
-        """Start the heartbeat/watchdog thread (idempotent)."""
-        if self._bus is None:
-            raise LinkError("CAN link is not open")
-        if self._heartbeat is not None and self._heartbeat.is_alive():
-            return
-        self._heartbeat = threading.Thread(target=self._heartbeat_loop, name="pzdrig-can-heartbeat", daemon=True)
-        self._heartbeat.start()
-
     def close(self) -> None:
-        """Stop both threads and shut the bus down (idempotent)."""
+        """Stop the reader, shut the bus down, deliver the queued frames (idempotent)."""
         self._stopping.set()
-        for thread in (self._heartbeat, self._reader):
-            if thread is not None and thread is not threading.current_thread():
-                thread.join(timeout=1.0)
+        reader = self._reader
+        if reader is not None and reader is not threading.current_thread():
+            reader.join(timeout=1.0)
         bus, self._bus = self._bus, None
         if bus is not None:
             with contextlib.suppress(Exception):  # closing must not raise
@@ -163,9 +141,15 @@ class CanLink:
     def reader_alive(self) -> bool:
         return self._reader is not None and self._reader.is_alive()
 
-    @property
-    def heartbeat_alive(self) -> bool:
-        return self._heartbeat is not None and self._heartbeat.is_alive()
+    def check_reader(self) -> bool:
+        """Watchdog: True while the reader thread runs. A reader gone while the link is not closing is
+        reported as READER_DEAD (once, also if it ended without an exception); returns False then."""
+        if self.reader_alive:
+            return True
+        if not self._stopping.is_set():
+            error = self.reader_error
+            self._report_reader_death("CAN reader thread is not running (watchdog)" + (f": {error!r}" if error else ""))
+        return False
 
     @property
     def reader_cpu_time_s(self) -> float:
@@ -202,16 +186,19 @@ class CanLink:
         return self._frames_dropped
 
     # -- public send/recv over the private transport ---------------------------------------------
-    def send(self, message: can.Message, timeout: float | None = 0.1) -> float:
-        """Send a frame; returns ``time.monotonic()`` right after the bus accepted it.
+    def send(self, message: can.Message, timeout: float | None = 0.1, *, report: bool = True) -> float:
+        """Send a frame (not given to the frame listeners); returns ``time.monotonic()`` right after the
+        bus accepted it.
 
-        A ``CanError`` is reported as fault BUS_ERROR and re-raised as LinkError.
+        A ``CanError`` is reported as fault BUS_ERROR (unless ``report`` is False: the caller reports)
+        and re-raised as LinkError; a closed link is LinkError too (``is_open`` tells them apart).
         """
         try:
             self._send_frame(message, timeout)
         except can.CanError as exc:
             reason = f"sending 0x{message.arbitration_id:03X} failed: {exc}"
-            self._report(BUS_ERROR, reason, None)
+            if report:
+                self._report(BUS_ERROR, reason, None)
             raise LinkError(reason) from exc
         return time.monotonic()
 
@@ -323,43 +310,6 @@ class CanLink:
         if code != READER_DEAD:
             self._report(code, reason, None)
         self._report(READER_DEAD, reason, None)
-
-    def _heartbeat_loop(self) -> None:
-        period = self.heartbeat_period_s
-        next_time = time.monotonic()
-        last_sent: float | None = None
-        send_failed = False
-        try:
-            while not self._stopping.is_set():
-                if not self.reader_alive and not self._stopping.is_set():
-                    error = self.reader_error
-                    self._report_reader_death(
-                        "CAN reader thread is not running (watchdog)" + (f": {error!r}" if error else ""))
-                    return  # no heartbeat without feedback: the rig firmware stops the actuator itself
-                data = self._heartbeat_message.encode(
-                    {"heartbeat_counter": self._heartbeat_counter, "host_state": self.host_state})
-                try:
-                    self._send_frame(can.Message(arbitration_id=self._heartbeat_message.frame_id, data=data,
-                                                 is_extended_id=False), timeout=period)
-                    sent = time.monotonic()
-                    if last_sent is not None and sent - last_sent > self.heartbeat_max_interval_s:
-                        self.heartbeat_max_interval_s = sent - last_sent
-                    last_sent = sent
-                    send_failed = False
-                except can.CanError as exc:
-                    if not send_failed:
-                        self._report(BUS_ERROR, f"heartbeat send failed: {exc}", None)
-                    send_failed = True
-                self._heartbeat_counter = (self._heartbeat_counter + 1) & 0xFF
-                next_time += period
-                delay = next_time - time.monotonic()
-                if delay < -period:  # far behind (process starved): resynchronise
-                    next_time = time.monotonic()
-                    delay = 0.0
-                self._stopping.wait(max(delay, 0.0))
-        except BaseException as exc:  # noqa: BLE001
-            if not self._stopping.is_set():
-                self._report(HEARTBEAT_DEAD, f"heartbeat thread died: {type(exc).__name__}: {exc}", None)
 
     def _report(self, code: str, reason: str, value: float | None) -> None:
         with contextlib.suppress(Exception):  # the callback must not kill the caller

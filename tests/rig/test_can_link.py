@@ -1,4 +1,5 @@
-"""CanLink on real python-can virtual buses: configuration resolution, heartbeat, reader supervision."""
+"""CanLink on real python-can virtual buses: configuration resolution, reader supervision, frame
+listeners; and the ThreadHeartbeat (rig.drivers.heartbeat) that sends through it."""
 
 from __future__ import annotations
 
@@ -9,7 +10,9 @@ import can
 import pytest
 from rig_helpers import recv_id
 
+from rig.drivers.heartbeat import ThreadHeartbeat
 from rig.link.can_link import CanLink
+from rig.link.errors import LinkError
 
 
 class FaultRecorder:
@@ -38,8 +41,8 @@ def test_python_can_environment_configuration_is_honoured(monkeypatch, channel, 
     link.open()
     try:
         assert channel in link.channel_info
-        link.start_heartbeat()
-        assert recv_id(peer, 0x100).data[1] == 0
+        link.send_signals("ESTOP", {"estop_magic": 0xA5, "estop_source": 0})
+        assert bytes(recv_id(peer, 0x080).data) == b"\xa5\x00"
     finally:
         link.close()
 
@@ -62,18 +65,76 @@ def test_unknown_interface_is_a_clear_error():
 
 
 def test_heartbeat_counts_and_carries_host_state(channel, peer):
-    link = CanLink({"interface": "virtual", "channel": channel}, heartbeat_period_s=0.01)
+    link = CanLink({"interface": "virtual", "channel": channel})
     link.open()
-    link.host_state = 1
-    link.start_heartbeat()
+    heartbeat = ThreadHeartbeat(link, period_s=0.01)
+    heartbeat.host_state = 1
+    heartbeat.start()
     try:
         frames = [recv_id(peer, 0x100) for _ in range(6)]
+        heartbeat.feed(2)  # the next beats carry the new state
+        recv_id(peer, 0x100)
+        later = recv_id(peer, 0x100)
     finally:
+        heartbeat.stop()
         link.close()
     counters = [frame.data[0] for frame in frames]
     assert all((b - a) & 0xFF == 1 for a, b in zip(counters, counters[1:], strict=False))
     assert {frame.data[1] for frame in frames} == {1}
+    assert later.data[1] == 2
     assert all(len(frame.data) == 2 for frame in frames)
+    assert 0.0 < heartbeat.max_interval_s < 1.0
+
+
+def test_heartbeat_needs_an_open_link(channel):
+    with pytest.raises(LinkError, match="not open"):
+        ThreadHeartbeat(CanLink({"interface": "virtual", "channel": channel})).start()
+
+
+def test_heartbeat_that_dies_is_heartbeat_dead(channel, peer):
+    faults = FaultRecorder()
+    link = CanLink({"interface": "virtual", "channel": channel}, on_fault=faults)
+    link.open()
+    heartbeat = ThreadHeartbeat(link, period_s=0.01, on_fault=faults)
+    heartbeat.host_state = 256  # beyond the DBC's 8-bit host_state: cantools refuses to encode it
+    heartbeat.start()
+    try:
+        code, reason, _ = faults.wait_for("HEARTBEAT_DEAD")
+        assert "heartbeat thread died" in reason and "256" in reason
+        deadline = time.monotonic() + 1.0
+        while heartbeat.alive and time.monotonic() < deadline:
+            time.sleep(0.005)
+        assert not heartbeat.alive
+        assert link.reader_alive  # the link itself is fine
+    finally:
+        heartbeat.stop()
+        link.close()
+
+
+def test_failed_heartbeat_sends_are_one_bus_error_and_the_heartbeat_goes_on(channel, peer):
+    class FailingHeartbeatSends(CanLink):
+        failures = 5
+
+        def send(self, message, timeout=0.1, *, report=True):
+            if message.arbitration_id == 0x100 and self.failures > 0:
+                self.failures -= 1
+                raise LinkError("sending 0x100 failed: bus-off")
+            return super().send(message, timeout, report=report)
+
+    faults = FaultRecorder()
+    link = FailingHeartbeatSends({"interface": "virtual", "channel": channel}, on_fault=faults)
+    link.open()
+    heartbeat = ThreadHeartbeat(link, period_s=0.01, on_fault=faults)
+    heartbeat.start()
+    try:
+        first = recv_id(peer, 0x100)  # after the five failures it beats again
+        assert heartbeat.alive
+    finally:
+        heartbeat.stop()
+        link.close()
+    assert [f[0] for f in faults.faults] == ["BUS_ERROR"]
+    assert "heartbeat send failed" in faults.faults[0][1] and "bus-off" in faults.faults[0][1]
+    assert first.data[0] == 5  # the counter went on over the failed beats
 
 
 def test_frames_go_to_subscriber_and_listeners(channel, peer):
@@ -102,7 +163,8 @@ def test_exception_in_subscriber_kills_reader_and_is_reported(channel, peer):
 
     link.subscribe(0x180, broken)
     link.open()
-    link.start_heartbeat()
+    heartbeat = ThreadHeartbeat(link, on_fault=faults)
+    heartbeat.start()
     try:
         peer.send(can.Message(arbitration_id=0x180, data=bytes(8), is_extended_id=False))
         code, reason, _ = faults.wait_for("READER_DEAD")
@@ -113,7 +175,10 @@ def test_exception_in_subscriber_kills_reader_and_is_reported(channel, peer):
         while peer.recv(timeout=0) is not None:
             pass
         assert peer.recv(timeout=0.1) is None
+        assert not heartbeat.alive
+        assert not link.check_reader()  # the watchdog sees it too, and does not report it again
     finally:
+        heartbeat.stop()
         link.close()
     assert [f[0] for f in faults.faults].count("READER_DEAD") == 1
 
@@ -152,7 +217,8 @@ def test_slow_frame_listener_does_not_stretch_the_heartbeat(channel, peer):
     peer timestamps every HEARTBEAT it receives: the intervals stay near the 20 ms period, and neither
     ``send_logged`` nor the reader's dispatch to the subscriber waits for the listener."""
     faults = FaultRecorder()
-    link = CanLink({"interface": "virtual", "channel": channel}, heartbeat_period_s=0.02, on_fault=faults)
+    link = CanLink({"interface": "virtual", "channel": channel}, on_fault=faults)
+    heartbeat = ThreadHeartbeat(link, period_s=0.02, on_fault=faults)
     seen: list[int] = []
 
     class Slow(can.Listener):
@@ -167,7 +233,7 @@ def test_slow_frame_listener_does_not_stretch_the_heartbeat(channel, peer):
     heartbeat_times: list[float] = []
     frames_to_listener = 0
     try:
-        link.start_heartbeat()
+        heartbeat.start()
         deadline = time.monotonic() + 1.0
         while time.monotonic() < deadline:
             link.send_signals("HYDRAULICS_CMD", {"hydraulics_enable": 0, "hydraulics_key": 0})
@@ -183,6 +249,7 @@ def test_slow_frame_listener_does_not_stretch_the_heartbeat(channel, peer):
             time.sleep(0.005)
         handled_count = len(handled)
     finally:
+        heartbeat.stop()
         link.close()
     intervals = [b - a for a, b in zip(heartbeat_times, heartbeat_times[1:], strict=False)]
     assert len(intervals) >= 30
@@ -213,11 +280,14 @@ def test_watchdog_notices_a_reader_that_ended_without_reporting(channel):
     faults = FaultRecorder()
     link = QuietlyEndingReader({"interface": "virtual", "channel": channel}, on_fault=faults)
     link.open()
-    link.start_heartbeat()
+    heartbeat = ThreadHeartbeat(link, on_fault=faults)
+    heartbeat.start()
     try:
         assert "watchdog" in faults.wait_for("READER_DEAD")[1]
     finally:
+        heartbeat.stop()
         link.close()
+    assert [f[0] for f in faults.faults] == ["READER_DEAD"]
 
 
 def test_error_frame_is_bus_error(channel, peer):
@@ -237,11 +307,17 @@ def test_close_is_idempotent_and_quiet(channel):
     faults = FaultRecorder()
     link = CanLink({"interface": "virtual", "channel": channel}, on_fault=faults)
     link.open()
-    link.start_heartbeat()
+    heartbeat = ThreadHeartbeat(link, period_s=0.01, on_fault=faults)
+    heartbeat.start()
+    link.close()  # under a running heartbeat: it ends by itself, an orderly end
     link.close()
-    link.close()
+    deadline = time.monotonic() + 1.0
+    while heartbeat.alive and time.monotonic() < deadline:
+        time.sleep(0.005)
+    heartbeat.stop()
+    heartbeat.stop()
     assert faults.faults == []
-    assert not link.reader_alive and not link.heartbeat_alive
+    assert not link.reader_alive and not heartbeat.alive
 
 
 def test_can_logger_records_received_and_sent_frames(channel, peer, tmp_path):

@@ -33,9 +33,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from rig.config import CanConfig, RigConfig, RigLimits  # noqa: E402
-from rig.rig import Rig  # noqa: E402
-from rig.sim.launcher import SimRigProcess  # noqa: E402
+from pzdrig.rig.config import CanConfig, RigConfig, RigLimits  # noqa: E402
+from pzdrig.rig.rig import Rig  # noqa: E402
+from pzdrig.rig.sim.launcher import SimRigProcess  # noqa: E402
 
 AMPLITUDE_M, FREQUENCY_HZ, VOLTAGE_V = 0.010, 1.0, 50.0
 
@@ -200,7 +200,7 @@ def measure_latency(rig: Rig, trips: int) -> dict:
 
 
 def virtual_mode(args) -> dict:
-    from rig.sim.simulated_rig import SimulatedRig
+    from pzdrig.rig.sim.simulated_rig import SimulatedRig
 
     sim = SimulatedRig(seed=1).start()
     try:

@@ -22,10 +22,10 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from control import scenarios  # noqa: E402
-from control.damper import damper_from_controller_model, ideal_damper  # noqa: E402
-from control.metrics import compute_metrics  # noqa: E402
-from control.simulate import LawSpec, simulate  # noqa: E402
+from pzdrig.control import scenarios  # noqa: E402
+from pzdrig.control.damper import damper_from_controller_model, ideal_damper  # noqa: E402
+from pzdrig.control.metrics import compute_metrics  # noqa: E402
+from pzdrig.control.simulate import LawSpec, simulate  # noqa: E402
 
 LAWS = (
     "passive",
@@ -64,12 +64,12 @@ def main(argv: list[str] | None = None) -> int:
     road = sc.road_input()
     n_steps = road.n_steps
     if args.damper is not None:
-        from control.validation import load_identified_damper
+        from pzdrig.control.validation import load_identified_damper
 
         model_damper = load_identified_damper(args.damper)
         model_label = str(args.damper)
     else:
-        from control.reference_model import sim_pzd_reference_model
+        from pzdrig.control.reference_model import sim_pzd_reference_model
 
         model_damper = damper_from_controller_model(sim_pzd_reference_model(), "reference-sim-pzd")
         model_label = "reference viscous model of the simulated PZD (no identify export given)"
@@ -105,7 +105,7 @@ def main(argv: list[str] | None = None) -> int:
         wk_m_text = "diverged" if wk_m is None else f"{wk_m:.4g}"
         print(f"{name:18s}{t_ideal:11.4f}{t_model:11.4f}{wk_i:10.4f}{wk_m_text:>10s}")
 
-    from control.damper import sim_pzd_damper
+    from pzdrig.control.damper import sim_pzd_damper
 
     truth = sim_pzd_damper(model_damper)
     t0 = time.perf_counter()

@@ -48,12 +48,11 @@ sys.path.insert(0, str(ROOT))  # before bench/ (this script's folder): bench/ide
 
 from identify_baseline import baseline  # noqa: E402
 from identify_sample_logs import sample_logs  # noqa: E402
-
-from identify.dataset import load_manifest  # noqa: E402
-from identify.fitting import fit  # noqa: E402
-from identify.jobs import prepare_dataset  # noqa: E402
-from identify.models import MODEL_NAMES  # noqa: E402
-from identify.validation import compare_models, cross_validate, evaluate, format_group  # noqa: E402
+from pzdrig.identify.dataset import load_manifest  # noqa: E402
+from pzdrig.identify.fitting import fit  # noqa: E402
+from pzdrig.identify.jobs import prepare_dataset  # noqa: E402
+from pzdrig.identify.models import MODEL_NAMES  # noqa: E402
+from pzdrig.identify.validation import compare_models, cross_validate, evaluate, format_group  # noqa: E402
 
 
 def real_data(quick: bool) -> dict:
@@ -90,9 +89,8 @@ def real_data(quick: bool) -> dict:
 def stepper(export_path: Path) -> dict:
     """Closed-loop use of the exported stepper: 2 dampers, 60 s at 1 kHz, inside one njit loop."""
     from numba import njit
-
-    from identify import kernels
-    from identify.export import load_controller_model
+    from pzdrig.identify import kernels
+    from pzdrig.identify.export import load_controller_model
 
     @njit(cache=False)
     def loop(coeffs, states, n_steps, dt, u):
@@ -161,8 +159,8 @@ def main() -> int:
     if args.stepper_only and MANIFEST.is_file():
         import tempfile
 
-        from identify.export import write_export
-        from identify.jobs import run_identification
+        from pzdrig.identify.export import write_export
+        from pzdrig.identify.jobs import run_identification
 
         with tempfile.TemporaryDirectory() as tmp:
             result = run_identification([MANIFEST], "spencer", None, seed=0, make_plots=False)
@@ -175,8 +173,8 @@ def main() -> int:
         report["baseline"] = baseline_subprocess(args)
         import tempfile
 
-        from identify.export import write_export
-        from identify.jobs import run_identification
+        from pzdrig.identify.export import write_export
+        from pzdrig.identify.jobs import run_identification
 
         with tempfile.TemporaryDirectory() as tmp:
             result = run_identification([MANIFEST], "spencer", None, seed=0, make_plots=False)

@@ -13,15 +13,14 @@ import time
 
 import numpy as np
 from identify_common import KEY, MANIFEST
+from pzdrig.identify.dataset import load_manifest
+from pzdrig.identify.fitting import data_scales, fit, global_start
+from pzdrig.identify.jobs import prepare_dataset
+from pzdrig.identify.models import DamperModel
+from pzdrig.identify.problem import Problem, build_windows
+from pzdrig.identify.validation import evaluate
 from scipy.integrate import solve_ivp
 from scipy.optimize import least_squares
-
-from identify.dataset import load_manifest
-from identify.fitting import data_scales, fit, global_start
-from identify.jobs import prepare_dataset
-from identify.models import DamperModel
-from identify.problem import Problem, build_windows
-from identify.validation import evaluate
 
 BASELINE_SPEEDUP_GOAL = 20.0
 ERROR_TOLERANCE = 0.01  # "equal or better error": pzdrig's error at most 1 % (relative) above the baseline's
@@ -87,7 +86,7 @@ def _baseline_fit(model: DamperModel, ours: Problem, z0: np.ndarray, max_nfev: i
 
 def _pzdrig_fit(model: DamperModel, ours: Problem, start: dict, z0: np.ndarray, max_nfev: int, repeats: int):
     """pzdrig's own local fit (identify.fitting.local_fit), ``repeats`` times: (z, walls, cpus, sims)."""
-    from identify.fitting import local_fit, set_substep_reference
+    from pzdrig.identify.fitting import local_fit, set_substep_reference
 
     walls, cpus = [], []
     z = z0
@@ -124,7 +123,7 @@ def baseline(max_nfev: int, levels: tuple[float, ...] = (0.0, 1.0), repeats: int
         z_o, walls, cpus, sims_o = _pzdrig_fit(model, ours, start, z0, max_nfev, repeats)
         res_b, wall_b, cpu_b, sims_b = _baseline_fit(model, ours, z0, max_nfev, diff_step)
         # the baseline's parameters under pzdrig's kernel (its frozen sub-step rate as in pzdrig's fit)
-        from identify.fitting import set_substep_reference
+        from pzdrig.identify.fitting import set_substep_reference
 
         set_substep_reference(model, start)
         obj_o, obj_b_ref, obj_b = ours.cost(z_o), ours.cost(res_b.x), float(2 * res_b.cost)

@@ -29,14 +29,13 @@ sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__)
 sys.path[:0] = [str(ROOT), str(ROOT / "tests" / "identify")]
 
 from id_synth import synthetic_tests  # noqa: E402
+from pzdrig.identify import uncertainty  # noqa: E402
+from pzdrig.identify.dataset import TestRecord  # noqa: E402
+from pzdrig.identify.fitting import fit, set_substep_reference  # noqa: E402
+from pzdrig.identify.models import DamperModel  # noqa: E402
+from pzdrig.identify.preprocess import prepare  # noqa: E402
+from pzdrig.identify.problem import Problem, build_windows, dvalue_dunit, to_unit  # noqa: E402
 from test_recovery import CONDITIONS, FIT_KWARGS, NOISE, TRUE, true_model  # noqa: E402
-
-from identify import uncertainty  # noqa: E402
-from identify.dataset import TestRecord  # noqa: E402
-from identify.fitting import fit, set_substep_reference  # noqa: E402
-from identify.models import DamperModel  # noqa: E402
-from identify.preprocess import prepare  # noqa: E402
-from identify.problem import Problem, build_windows, dvalue_dunit, to_unit  # noqa: E402
 
 Z95 = 1.959963984540054
 

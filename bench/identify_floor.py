@@ -32,11 +32,11 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from identify.dataset import load_manifest  # noqa: E402
-from identify.fitting import fit  # noqa: E402
-from identify.jobs import prepare_dataset  # noqa: E402
-from identify.preprocess import PreparedTest  # noqa: E402
-from identify.validation import evaluate, group_key  # noqa: E402
+from pzdrig.identify.dataset import load_manifest  # noqa: E402
+from pzdrig.identify.fitting import fit  # noqa: E402
+from pzdrig.identify.jobs import prepare_dataset  # noqa: E402
+from pzdrig.identify.preprocess import PreparedTest  # noqa: E402
+from pzdrig.identify.validation import evaluate, group_key  # noqa: E402
 
 MANIFEST = ROOT.parent / "shared" / "datasets" / "utfsm-mr-damper" / "manifest.toml"
 KEY = "one_cycle_rmse_over_max"

@@ -13,11 +13,10 @@ from pathlib import Path
 
 import numpy as np
 from identify_common import KEY, SAMPLE_LOGS
-
-from identify.dataset import load_sources
-from identify.fitting import fit
-from identify.jobs import prepare_dataset
-from identify.validation import evaluate
+from pzdrig.identify.dataset import load_sources
+from pzdrig.identify.fitting import fit
+from pzdrig.identify.jobs import prepare_dataset
+from pzdrig.identify.validation import evaluate
 
 
 def sample_logs() -> dict:
@@ -26,11 +25,11 @@ def sample_logs() -> dict:
         print(f"== sample_logs: none in {SAMPLE_LOGS}: skipped")
         return {"skipped": "no sample_logs runs"}
     try:
-        from rig.sim.damper import equivalent_damping_true
+        from pzdrig.rig.sim.damper import equivalent_damping_true
     except ImportError as exc:
         print(f"== sample_logs: rig.sim.damper not importable ({exc}): skipped")
         return {"skipped": "rig.sim.damper absent"}
-    from identify.export import model_c_eq
+    from pzdrig.identify.export import model_c_eq
 
     out = {}
     lag_runs = [r for r in runs if any(s.get("voltage_commands") for s in json.loads((r / "run.json").read_text())
@@ -64,9 +63,9 @@ def input_lag_against_truth(lag_run: Path, level_runs: list[Path]) -> dict:
     """The input lag identified from a run that switches the voltage during the motion (levels from the
     constant-voltage runs), against the lag the simulator's own noise-free chain implies for the same
     model (rig.sim.response: amplifier slew, stack lag, valve; no command transit)."""
-    from identify.dataset import load_run
-    from identify.input_lag import lag_implied_by
-    from rig.sim.response import run_truth_forces
+    from pzdrig.identify.dataset import load_run
+    from pzdrig.identify.input_lag import lag_implied_by
+    from pzdrig.rig.sim.response import run_truth_forces
 
     tests = prepare_dataset(load_sources([*level_runs, lag_run]))
     t0 = time.perf_counter()

@@ -24,12 +24,12 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from identify.dataset import load_run, load_sources  # noqa: E402
-from identify.fitting import fit  # noqa: E402
-from identify.input_lag import lag_implied_by  # noqa: E402
-from identify.jobs import prepare_dataset  # noqa: E402
-from rig.sim.response import run_truth_forces  # noqa: E402
-from service.tools.record_sample_logs import record  # noqa: E402
+from pzdrig.identify.dataset import load_run, load_sources  # noqa: E402
+from pzdrig.identify.fitting import fit  # noqa: E402
+from pzdrig.identify.input_lag import lag_implied_by  # noqa: E402
+from pzdrig.identify.jobs import prepare_dataset  # noqa: E402
+from pzdrig.rig.sim.response import run_truth_forces  # noqa: E402
+from pzdrig.service.tools.record_sample_logs import record  # noqa: E402
 
 LEVELS_RUN = ROOT / "sample_logs" / "characterisation-sim"
 SWITCH_V = 77.143

@@ -68,7 +68,7 @@ def _print_warnings(report: dict, out) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from control.validation import run_validation
+    from pzdrig.control.validation import run_validation
 
     try:
         report = run_validation(
@@ -86,7 +86,7 @@ def run(args: argparse.Namespace) -> int:
     _print_table(report, sys.stdout)
     _print_warnings(report, sys.stdout)
     if args.sensitivity:
-        from control.reproduction import sensitivity
+        from pzdrig.control.reproduction import sensitivity
 
         study = sensitivity()
         report["sensitivity"] = study
@@ -98,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
                     f"  controlled {row['exposure_controlled_h']:8.3f} h"
                 )
         if args.plot_dir:
-            from control.plots import sensitivity_plot
+            from pzdrig.control.plots import sensitivity_plot
 
             (args.plot_dir / "seed-fig6-sensitivity.png").write_bytes(sensitivity_plot(study))
     final = (

@@ -108,7 +108,7 @@ def damper_from_controller_model(model: Any, name: str = "identified") -> Damper
 def sim_pzd_damper(controller_map: DamperInLoop, substeps: int = 50) -> DamperInLoop:
     """The simulated PZD's own physics (``rig.sim``) as the damper, commanded through the c -> U map
     of ``controller_map`` (an identified export or the reference model): the truth in the loop."""
-    from control.loop_sim_pzd import sim_pzd_arrays
+    from pzdrig.control.loop_sim_pzd import sim_pzd_arrays
 
     if controller_map.ideal:
         raise ValueError("sim_pzd_damper needs a model damper's c -> U map (voltage), not the ideal damper")

@@ -7,10 +7,10 @@ called as a global (not passed as a first-class function) so the compiled loop c
 from __future__ import annotations
 
 import numpy as np
+from pzdrig.control.laws import requested_damping
+from pzdrig.control.plate import N_COLUMNS, plate_geometry, record_step, rk4_step, sense_legs
+from pzdrig.identify.kernels import step as identify_step
 
-from control.laws import requested_damping
-from control.plate import N_COLUMNS, plate_geometry, record_step, rk4_step, sense_legs
-from identify.kernels import step as identify_step
 from pzdrig.numba_cache import cached_njit
 
 

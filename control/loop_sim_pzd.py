@@ -14,13 +14,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from pzdrig.control.laws import requested_damping
+from pzdrig.control.plate import N_COLUMNS, plate_geometry, record_step, rk4_step, sense_legs
+from pzdrig.rig.sim.amplifier_model import AMS_V, N_AMP_STATE, AmplifierParams, amplifier_step
+from pzdrig.rig.sim.damper import DamperParams, damper_step, initial_damper_state
+from pzdrig.rig.sim.piezo import PZ_CAP, PiezoParams, initial_piezo_state, piezo_step
 
-from control.laws import requested_damping
-from control.plate import N_COLUMNS, plate_geometry, record_step, rk4_step, sense_legs
 from pzdrig.numba_cache import cached_njit
-from rig.sim.amplifier_model import AMS_V, N_AMP_STATE, AmplifierParams, amplifier_step
-from rig.sim.damper import DamperParams, damper_step, initial_damper_state
-from rig.sim.piezo import PZ_CAP, PiezoParams, initial_piezo_state, piezo_step
 
 
 @dataclass(frozen=True)

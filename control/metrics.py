@@ -3,9 +3,8 @@
 from __future__ import annotations
 
 import numpy as np
-
-from control import iso2631
-from control.simulate import SimResult
+from pzdrig.control import iso2631
+from pzdrig.control.simulate import SimResult
 
 
 def wheel_force_indicator(result: SimResult, settle_s: float = 0.0) -> float:

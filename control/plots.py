@@ -9,8 +9,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-
-from control.simulate import SimResult  # noqa: E402
+from pzdrig.control.simulate import SimResult  # noqa: E402
 
 
 def _png(fig) -> bytes:

@@ -27,7 +27,7 @@ class ReferenceViscousModel:
     coeffs: np.ndarray = field(init=False)
 
     def __post_init__(self) -> None:
-        from identify.kernels import BLOCK, HEADER, MAX_KNOTS, MODEL_IDS
+        from pzdrig.identify.kernels import BLOCK, HEADER, MAX_KNOTS, MODEL_IDS
 
         if np.any(np.diff(self.damping_n_s_m) <= 0) or np.any(np.diff(self.knots_v) <= 0):
             raise ValueError("reference model: knots and damping values must be strictly increasing")
@@ -65,14 +65,14 @@ class ReferenceViscousModel:
         return float(np.interp(c, self.damping_n_s_m, self.knots_v))
 
     def make_state(self) -> np.ndarray:
-        from identify.kernels import make_state
+        from pzdrig.identify.kernels import make_state
 
         return make_state()
 
 
 def sim_pzd_reference_model(input_lag_s: float = 0.003) -> ReferenceViscousModel:
     """Build the reference model from ``rig.sim.damper.equivalent_damping_true`` (about 0.3 s)."""
-    from rig.sim.damper import equivalent_damping_true
+    from pzdrig.rig.sim.damper import equivalent_damping_true
 
     knots = np.array(KNOTS_V)
     c = np.array([equivalent_damping_true(float(u), 0.022, 1.0, 40.0) for u in knots])

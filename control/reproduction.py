@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-from control import scenarios
-from control.damper import DamperInLoop
-from control.metrics import compute_metrics
-from control.simulate import simulate
+from pzdrig.control import scenarios
+from pzdrig.control.damper import DamperInLoop
+from pzdrig.control.metrics import compute_metrics
+from pzdrig.control.simulate import simulate
 
 #: Values tried for each unstated parameter (the nominal value is in ``control.scenarios``).
 SENSITIVITY_GRID = {

@@ -9,9 +9,9 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
-from control import excitation
-from control.halfcar import HalfCarParams
-from control.simulate import LawSpec
+from pzdrig.control import excitation
+from pzdrig.control.halfcar import HalfCarParams
+from pzdrig.control.simulate import LawSpec
 
 #: Parameters the paper leaves unstated, as chosen for the reproduction (see control/README.md).
 FIG6_PITCH_INERTIA_KG_M2 = 3072.0  # dynamic index 1 (i_y = 1.6 m)

@@ -11,12 +11,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from pzdrig.control.damper import DamperInLoop, ideal_damper
+from pzdrig.control.excitation import RoadInput
+from pzdrig.control.halfcar import HalfCarParams
+from pzdrig.control.laws import LAW_NAMES, Law, requested_damping
+from pzdrig.control.plate import N_COLUMNS, plate_geometry, record_step, rk4_step, sense_legs
 
-from control.damper import DamperInLoop, ideal_damper
-from control.excitation import RoadInput
-from control.halfcar import HalfCarParams
-from control.laws import LAW_NAMES, Law, requested_damping
-from control.plate import N_COLUMNS, plate_geometry, record_step, rk4_step, sense_legs
 from pzdrig.numba_cache import cached_njit
 
 
@@ -117,7 +117,7 @@ def simulate(
     if damper.ideal:
         out = run_loop_ideal(*args)
     elif damper.sim_pzd is not None:
-        from control.loop_sim_pzd import run_loop_sim_pzd
+        from pzdrig.control.loop_sim_pzd import run_loop_sim_pzd
 
         a = damper.sim_pzd
         out = run_loop_sim_pzd(
@@ -134,7 +134,7 @@ def simulate(
             a.substeps,
         )
     else:
-        from control.loop_model import run_loop_model
+        from pzdrig.control.loop_model import run_loop_model
 
         out = run_loop_model(
             *args,

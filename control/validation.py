@@ -13,12 +13,12 @@ import base64
 import math
 from pathlib import Path
 
-from control import plots as plotting
-from control.damper import DamperInLoop, damper_from_controller_model, ideal_damper, sim_pzd_damper
-from control.halfcar import HalfCarParams
-from control.metrics import compute_metrics, validity_check
-from control.scenarios import Scenario, get_scenario
-from control.simulate import simulate
+from pzdrig.control import plots as plotting
+from pzdrig.control.damper import DamperInLoop, damper_from_controller_model, ideal_damper, sim_pzd_damper
+from pzdrig.control.halfcar import HalfCarParams
+from pzdrig.control.metrics import compute_metrics, validity_check
+from pzdrig.control.scenarios import Scenario, get_scenario
+from pzdrig.control.simulate import simulate
 
 REPORT_SCHEMA = "pzdrig.validation-report/1"
 
@@ -29,7 +29,7 @@ def load_identified_damper(path: Path) -> DamperInLoop:
     if not path.is_file():
         raise FileNotFoundError(f"controller model file {path} does not exist")
     try:
-        from identify.export import load_controller_model
+        from pzdrig.identify.export import load_controller_model
     except ImportError as exc:  # identify area not delivered yet
         raise RuntimeError(
             f"cannot load {path}: identify.export.load_controller_model is unavailable ({exc})"
@@ -95,7 +95,7 @@ def validate(
         if identified is not None:
             controller_map = identified
         else:
-            from control.reference_model import sim_pzd_reference_model
+            from pzdrig.control.reference_model import sim_pzd_reference_model
 
             controller_map = damper_from_controller_model(sim_pzd_reference_model(), "reference-sim-pzd")
         truth = sim_pzd_damper(controller_map)

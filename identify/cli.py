@@ -7,11 +7,11 @@ import json
 import sys
 from pathlib import Path
 
-from identify.errors import DataError, ModelFileError
+from pzdrig.identify.errors import DataError, ModelFileError
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    from identify.jobs import MODEL_CHOICES
+    from pzdrig.identify.jobs import MODEL_CHOICES
 
     p = subparsers.add_parser("identify", help="fit a damper model to manifests or pzdrig runs and export it")
     p.add_argument("sources", nargs="+", metavar="MANIFEST_OR_RUN", help="dataset manifest (.toml), run dir or run id")
@@ -39,8 +39,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _identify(args: argparse.Namespace) -> int:
-    from identify.export import write_export
-    from identify.jobs import run_identification
+    from pzdrig.identify.export import write_export
+    from pzdrig.identify.jobs import run_identification
 
     holdout = None
     if args.holdout_frequency_hz is not None:
@@ -62,7 +62,7 @@ def _identify(args: argparse.Namespace) -> int:
             (args.plots / name).write_bytes(png)
     print(result.report_text)
     if args.cv:
-        from identify.validation import cross_validate, format_group
+        from pzdrig.identify.validation import cross_validate, format_group
 
         folds = cross_validate(result.model_name, result.tests, args.cv, seed=args.seed)
         print(f"[[Cross-validation]] {result.model_name}, leave one {args.cv} out (one-cycle RMSE/max|F| of held-out)")
@@ -83,11 +83,10 @@ def _identify(args: argparse.Namespace) -> int:
 def _predict(args: argparse.Namespace) -> int:
     import numpy as np
     import pandas as pd
-
-    from identify.dataset import load_sources
-    from identify.export import model_from_export
-    from identify.jobs import prepare_dataset
-    from identify.metrics import metrics_for_test
+    from pzdrig.identify.dataset import load_sources
+    from pzdrig.identify.export import model_from_export
+    from pzdrig.identify.jobs import prepare_dataset
+    from pzdrig.identify.metrics import metrics_for_test
 
     try:
         doc = json.loads(Path(args.model_file).read_text())

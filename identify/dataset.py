@@ -15,13 +15,12 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-
-from identify import tables
-from identify.errors import DataError
-from identify.manifest_spec import parse_manifest
-from identify.quality import check_raw_record
-from identify.run_meta import read_run_meta
-from identify.tables import numeric_column, read_document, read_parquet, read_table
+from pzdrig.identify import tables
+from pzdrig.identify.errors import DataError
+from pzdrig.identify.manifest_spec import parse_manifest
+from pzdrig.identify.quality import check_raw_record
+from pzdrig.identify.run_meta import read_run_meta
+from pzdrig.identify.tables import numeric_column, read_document, read_parquet, read_table
 
 
 @dataclass

@@ -14,15 +14,14 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
-
-from identify import kernels
-from identify.errors import ModelFileError
-from identify.models import DamperModel
-from identify.preprocess import PreparedTest
+from pzdrig.identify import kernels
+from pzdrig.identify.errors import ModelFileError
+from pzdrig.identify.models import DamperModel
+from pzdrig.identify.preprocess import PreparedTest
 
 if TYPE_CHECKING:
-    from identify.input_lag import InputLagFit
-from identify.summary import equivalent_damping, summarise_test
+    from pzdrig.identify.input_lag import InputLagFit
+from pzdrig.identify.summary import equivalent_damping, summarise_test
 
 SCHEMA = "pzdrig.controller-model/1"
 INVERSE_MAP_POINTS = 41
@@ -170,7 +169,7 @@ def load_controller_model(path: str | Path) -> ControllerModel:
 
 def model_from_export(doc: dict) -> DamperModel:
     """Rebuild the DamperModel (for ``pzdrig predict``) from an export document."""
-    from identify.models import Scales
+    from pzdrig.identify.models import Scales
 
     m = doc["model"]
     model = DamperModel.create(m["name"], Scales(1.0, 1.0, 1.0), m["levels"], dependence=m["dependence"],

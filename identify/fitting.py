@@ -13,15 +13,14 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
+from pzdrig.identify.models import DamperModel, Scales
+from pzdrig.identify.preprocess import PreparedTest
+from pzdrig.identify.problem import Problem, build_windows, dvalue_dunit, from_unit
 from scipy.optimize import differential_evolution, least_squares
 from threadpoolctl import threadpool_limits
 
-from identify.models import DamperModel, Scales
-from identify.preprocess import PreparedTest
-from identify.problem import Problem, build_windows, dvalue_dunit, from_unit
-
 if TYPE_CHECKING:
-    from identify.input_lag import InputLagFit
+    from pzdrig.identify.input_lag import InputLagFit
 
 CORRELATION_WARN = 0.95
 Z95 = 1.959963984540054
@@ -156,7 +155,7 @@ def fit(model_name: str, tests: list[PreparedTest], seed: int = 0, dependence: d
         result = _fit(model_name, constant, seed, dependence, fixed, input_lag_s or 0.0, de_popsize, de_maxiter,
                       points_per_cycle, progress)
         if varying and input_lag_s is None:
-            from identify.input_lag import fit_input_lag
+            from pzdrig.identify.input_lag import fit_input_lag
 
             lag = fit_input_lag(result.model, varying)
             if lag is None:
@@ -230,7 +229,7 @@ def summarise(problem: Problem, z: np.ndarray, seed: int, fit_time_s: float) -> 
     model of the residuals (``identify.uncertainty.ar_sandwich_covariance``; s^2 (J^T J)^-1 for white
     noise of equal level), so band-limited noise and tests at different sample rates are accounted for.
     ``autocorr_factor`` is the median per-test long-run variance over variance of that noise model."""
-    from identify.uncertainty import ar_sandwich_covariance, window_offsets
+    from pzdrig.identify.uncertainty import ar_sandwich_covariance, window_offsets
 
     r = problem.residuals(z)
     jac = problem.jacobian(z)
@@ -273,6 +272,6 @@ def summarise(problem: Problem, z: np.ndarray, seed: int, fit_time_s: float) -> 
 
 def _lag1_autocorrelation(r: np.ndarray, problem: Problem) -> float:
     """Pooled lag-1 autocorrelation of the residuals within the test windows (diagnostic)."""
-    from identify.uncertainty import lag1_autocorrelation, window_offsets
+    from pzdrig.identify.uncertainty import lag1_autocorrelation, window_offsets
 
     return lag1_autocorrelation(r, window_offsets(problem.windows))

@@ -16,11 +16,10 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, replace
 
 import numpy as np
+from pzdrig.identify.models import DamperModel
+from pzdrig.identify.preprocess import PreparedTest
+from pzdrig.identify.uncertainty import ar_sandwich_covariance
 from scipy.optimize import brentq, minimize_scalar
-
-from identify.models import DamperModel
-from identify.preprocess import PreparedTest
-from identify.uncertainty import ar_sandwich_covariance
 
 TAU_BOUNDS_S = (1e-4, 0.5)
 MIN_GAIN = 0.02  # tau is identified only if it lowers the cost by at least 2 % against tau at its bounds

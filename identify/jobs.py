@@ -7,15 +7,15 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from identify.dataset import Dataset, load_sources
-from identify.export import build_export
-from identify.fitting import FitResult, fit
-from identify.models import MODEL_NAMES
-from identify.plots import c_eq_png, loops_png
-from identify.preprocess import PreparedTest, input_span, prepare
-from identify.report import fit_report
-from identify.summary import level_summaries
-from identify.validation import compare_models, default_holdout, evaluate, predict, split
+from pzdrig.identify.dataset import Dataset, load_sources
+from pzdrig.identify.export import build_export
+from pzdrig.identify.fitting import FitResult, fit
+from pzdrig.identify.models import MODEL_NAMES
+from pzdrig.identify.plots import c_eq_png, loops_png
+from pzdrig.identify.preprocess import PreparedTest, input_span, prepare
+from pzdrig.identify.report import fit_report
+from pzdrig.identify.summary import level_summaries
+from pzdrig.identify.validation import compare_models, default_holdout, evaluate, predict, split
 
 MODEL_CHOICES = (*MODEL_NAMES, "auto")
 

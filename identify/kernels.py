@@ -11,10 +11,10 @@ rule (A-stable).
 from __future__ import annotations
 
 import numpy as np
+from pzdrig.identify.kernel_amplitudes import REVERSAL_FRACTION, track_amplitudes
+from pzdrig.identify.kernel_hysteresis import z_flow1, z_flow2, z_step, z_update
+from pzdrig.identify.kernel_layout import BLOCK, HEADER, MAX_KNOTS, MODEL_IDS, STATE_SIZE, make_state, param
 
-from identify.kernel_amplitudes import REVERSAL_FRACTION, track_amplitudes
-from identify.kernel_hysteresis import z_flow1, z_flow2, z_step, z_update
-from identify.kernel_layout import BLOCK, HEADER, MAX_KNOTS, MODEL_IDS, STATE_SIZE, make_state, param
 from pzdrig.numba_cache import cached_njit
 
 __all__ = [

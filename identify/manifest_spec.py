@@ -12,8 +12,8 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-from identify.errors import DataError
-from identify.units import UnitError, to_si_factor
+from pzdrig.identify.errors import DataError
+from pzdrig.identify.units import UnitError, to_si_factor
 
 REQUIRED_ROLES = ("time", "displacement", "force")
 OPTIONAL_ROLES = ("velocity", "input", "temperature")

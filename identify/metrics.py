@@ -14,8 +14,7 @@ Per test, over its steady cycles (``PreparedTest.steady``):
 from __future__ import annotations
 
 import numpy as np
-
-from identify.preprocess import PreparedTest, cycle_energy
+from pzdrig.identify.preprocess import PreparedTest, cycle_energy
 
 
 def _weighted_ratio(err: np.ndarray, dev: np.ndarray, weight: np.ndarray) -> float:

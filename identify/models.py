@@ -42,8 +42,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-
-from identify import kernels
+from pzdrig.identify import kernels
 
 DEPENDENCE_KINDS = ("constant", "linear", "quadratic", "piecewise")
 MODEL_NAMES = ("viscous", "bingham", "tanh", "bouc-wen", "spencer", "spencer-scaled")

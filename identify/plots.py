@@ -8,8 +8,7 @@ import math
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
-
-from identify.preprocess import PreparedTest
+from pzdrig.identify.preprocess import PreparedTest
 
 
 def _png(fig: Figure) -> bytes:

@@ -11,10 +11,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from pzdrig.identify.dataset import TestRecord
+from pzdrig.identify.errors import DataError
 from scipy import signal
-
-from identify.dataset import TestRecord
-from identify.errors import DataError
 
 MIN_STEADY_CYCLES = 2
 CUTOFF_HARMONICS = 50.0  # low-pass cut-off as a multiple of the drive frequency

@@ -11,10 +11,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
-from identify import kernels
-from identify.models import DamperModel, FreeParam
-from identify.preprocess import PreparedTest
+from pzdrig.identify import kernels
+from pzdrig.identify.models import DamperModel, FreeParam
+from pzdrig.identify.preprocess import PreparedTest
 
 
 @dataclass

@@ -10,11 +10,10 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 import numpy as np
-
-from identify.errors import DataError
+from pzdrig.identify.errors import DataError
 
 if TYPE_CHECKING:
-    from identify.dataset import TestRecord
+    from pzdrig.identify.dataset import TestRecord
 
 MIN_SAMPLES = 20
 GAP_FACTOR = 1.5  # a time step above 1.5x the median step is a gap

@@ -3,8 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
-
-from identify.fitting import FitResult
+from pzdrig.identify.fitting import FitResult
 
 CORREL_SHOWN = 0.5
 

@@ -12,8 +12,8 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-from identify.errors import DataError
-from identify.tables import read_document
+from pzdrig.identify.errors import DataError
+from pzdrig.identify.tables import read_document
 
 STEP_NUMBERS = {"voltage_v": False, "amplitude_mm": True, "frequency_hz": True}  # field -> must be > 0
 

@@ -4,8 +4,7 @@ and the cycle-averaged force-velocity characteristic."""
 from __future__ import annotations
 
 import numpy as np
-
-from identify.preprocess import PreparedTest, cycle_energy
+from pzdrig.identify.preprocess import PreparedTest, cycle_energy
 
 FV_BINS = 24
 

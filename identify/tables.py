@@ -14,8 +14,7 @@ import numpy as np
 import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
-
-from identify.errors import DataError
+from pzdrig.identify.errors import DataError
 
 MAX_FILE_BYTES = 512 * 2**20  # a data file: about 8 million rows of 4 numbers as text
 MAX_ROWS = 10_000_000  # rows of one file or one run (2.8 h at 1 kHz; 80 MB per float64 column)

@@ -7,11 +7,10 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-
-from identify.fitting import FitResult, fit
-from identify.metrics import mean_metrics, metrics_for_test
-from identify.models import MODEL_NAMES, DamperModel
-from identify.preprocess import PreparedTest
+from pzdrig.identify.fitting import FitResult, fit
+from pzdrig.identify.metrics import mean_metrics, metrics_for_test
+from pzdrig.identify.models import MODEL_NAMES, DamperModel
+from pzdrig.identify.preprocess import PreparedTest
 
 
 def predict(model: DamperModel, tests: list[PreparedTest]) -> list[np.ndarray]:

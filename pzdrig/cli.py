@@ -17,7 +17,7 @@ import sys
 
 from pzdrig import __version__
 
-AREA_CLI_MODULES = ("rig.cli", "service.cli", "identify.cli", "control.cli")
+AREA_CLI_MODULES = ("pzdrig.rig.cli", "pzdrig.service.cli", "pzdrig.identify.cli", "pzdrig.control.cli")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -14,14 +14,14 @@ import threading
 import time
 from collections.abc import Callable
 
-from rig.config import RigLimits
-from rig.drivers.amplifier import PiezoAmplifier
-from rig.interlocks import Interlocks
-from rig.link.errors import LinkError
-from rig.link.serial_link import SerialLink
-from rig.protocol.amplifier_lines import AmplifierCommandError
-from rig.records import FaultCode
-from rig.voltage_cache import VoltageCache
+from pzdrig.rig.config import RigLimits
+from pzdrig.rig.drivers.amplifier import PiezoAmplifier
+from pzdrig.rig.interlocks import Interlocks
+from pzdrig.rig.link.errors import LinkError
+from pzdrig.rig.link.serial_link import SerialLink
+from pzdrig.rig.protocol.amplifier_lines import AmplifierCommandError
+from pzdrig.rig.records import FaultCode
+from pzdrig.rig.voltage_cache import VoltageCache
 
 VOLTAGE_POLL_MARGIN_V = 2.0
 """Measured voltage beyond the configured limits by more than this trips VOLTAGE_LIMIT, V."""

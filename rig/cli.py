@@ -6,7 +6,7 @@ import argparse
 
 
 def _sim_rig(args: argparse.Namespace) -> int:
-    from rig.sim.standalone import run
+    from pzdrig.rig.sim.standalone import run
 
     return run(args.host, args.port, args.control_port, args.channel, args.seed)
 

@@ -28,9 +28,9 @@ import time
 from collections.abc import Callable
 from enum import IntEnum
 
-from rig.config import RigLimits
-from rig.protocol.enums import RIG_FAULT_NAMES, FaultAction, RigState
-from rig.records import Fault, FaultCode
+from pzdrig.rig.config import RigLimits
+from pzdrig.rig.protocol.enums import RIG_FAULT_NAMES, FaultAction, RigState
+from pzdrig.rig.records import Fault, FaultCode
 
 HOST, RIG = "host", "rig"
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import StrEnum
 
-from rig.protocol.enums import RIG_FAULT_NAMES
+from pzdrig.rig.protocol.enums import RIG_FAULT_NAMES
 
 UNKNOWN_RIG_STATE = "UNKNOWN"
 """``RigStatus.state`` before the first RIG_STATUS frame."""

@@ -18,25 +18,24 @@ from collections.abc import Callable
 from typing import Any
 
 import can
-
-from rig.amplifier_worker import AmplifierWorker
-from rig.config import RigConfig, RigLimits
-from rig.drivers.actuator import ESTOP_SOURCE_HOST, HydraulicActuator, RigFaultFrame, StatusFrame
-from rig.drivers.amplifier import PiezoAmplifier
-from rig.drivers.heartbeat import HOST_FAULT, HOST_IDLE, HOST_RUNNING, heartbeat_for
-from rig.errors import RigError, RigFaulted
-from rig.interlocks import Interlocks, Reaction
-from rig.link.can_link import CanLink
-from rig.link.errors import LinkError
-from rig.link.serial_link import SerialLink
-from rig.protocol.amplifier_lines import AmplifierCommandError
-from rig.protocol.dbc import dbc_sha256
-from rig.protocol.enums import RigState
-from rig.records import UNKNOWN_RIG_STATE, Fault, FaultCode, RigStatus, Sample
-from rig.sine_limits import check_sine
-from rig.supervisor import Supervisor
-from rig.trip import TripReaction
-from rig.voltage_cache import VoltageCache
+from pzdrig.rig.amplifier_worker import AmplifierWorker
+from pzdrig.rig.config import RigConfig, RigLimits
+from pzdrig.rig.drivers.actuator import ESTOP_SOURCE_HOST, HydraulicActuator, RigFaultFrame, StatusFrame
+from pzdrig.rig.drivers.amplifier import PiezoAmplifier
+from pzdrig.rig.drivers.heartbeat import HOST_FAULT, HOST_IDLE, HOST_RUNNING, heartbeat_for
+from pzdrig.rig.errors import RigError, RigFaulted
+from pzdrig.rig.interlocks import Interlocks, Reaction
+from pzdrig.rig.link.can_link import CanLink
+from pzdrig.rig.link.errors import LinkError
+from pzdrig.rig.link.serial_link import SerialLink
+from pzdrig.rig.protocol.amplifier_lines import AmplifierCommandError
+from pzdrig.rig.protocol.dbc import dbc_sha256
+from pzdrig.rig.protocol.enums import RigState
+from pzdrig.rig.records import UNKNOWN_RIG_STATE, Fault, FaultCode, RigStatus, Sample
+from pzdrig.rig.sine_limits import check_sine
+from pzdrig.rig.supervisor import Supervisor
+from pzdrig.rig.trip import TripReaction
+from pzdrig.rig.voltage_cache import VoltageCache
 
 __all__ = ["Rig", "RigError", "RigFaulted", "Sample", "Fault", "RigStatus"]
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from rig.config import RigLimits
+from pzdrig.rig.config import RigLimits
 
 
 def check_sine(limits: RigLimits, amplitude_m: float, frequency_hz: float, offset_m: float = 0.0) -> None:

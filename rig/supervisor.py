@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import threading
 
-from rig.drivers.heartbeat import Heartbeat
-from rig.interlocks import Interlocks
-from rig.link.can_link import CanLink
-from rig.records import FaultCode
+from pzdrig.rig.drivers.heartbeat import Heartbeat
+from pzdrig.rig.interlocks import Interlocks
+from pzdrig.rig.link.can_link import CanLink
+from pzdrig.rig.records import FaultCode
 
 SUPERVISOR_PERIOD_S = 0.005
 """The supervisor runs this often, s."""

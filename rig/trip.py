@@ -11,12 +11,12 @@ from __future__ import annotations
 import contextlib
 from collections.abc import Callable
 
-from rig.amplifier_worker import AmplifierWorker
-from rig.drivers.actuator import ESTOP_SOURCE_INTERLOCK, HydraulicActuator
-from rig.drivers.heartbeat import HOST_FAULT, Heartbeat
-from rig.interlocks import Reaction
-from rig.protocol.enums import RigState
-from rig.records import Fault
+from pzdrig.rig.amplifier_worker import AmplifierWorker
+from pzdrig.rig.drivers.actuator import ESTOP_SOURCE_INTERLOCK, HydraulicActuator
+from pzdrig.rig.drivers.heartbeat import HOST_FAULT, Heartbeat
+from pzdrig.rig.interlocks import Reaction
+from pzdrig.rig.protocol.enums import RigState
+from pzdrig.rig.records import Fault
 
 
 class TripReaction:

@@ -10,8 +10,8 @@ import sys
 import time
 from pathlib import Path
 
-from service.storage.sql_access import AlreadyExists
-from service.storage.users import ROLES
+from pzdrig.service.storage.sql_access import AlreadyExists
+from pzdrig.service.storage.users import ROLES
 
 
 def _settings(args: argparse.Namespace):
@@ -19,7 +19,7 @@ def _settings(args: argparse.Namespace):
         os.environ["PZDRIG_CONFIG"] = str(args.config)
     if getattr(args, "data_dir", None):
         os.environ["PZDRIG_DATA_DIR"] = str(args.data_dir)
-    from service.settings import Settings
+    from pzdrig.service.settings import Settings
 
     overrides = {}
     for name in ("host", "port", "data_dir"):
@@ -33,9 +33,8 @@ def _settings(args: argparse.Namespace):
 
 def serve(args: argparse.Namespace) -> int:
     import uvicorn
-
-    from service.api.app import create_app
-    from service.runtime import Service
+    from pzdrig.service.api.app import create_app
+    from pzdrig.service.runtime import Service
 
     settings = _settings(args)
     service = Service.build(settings)
@@ -84,7 +83,7 @@ def _raise_stop(signum: int, frame: object) -> None:
 
 
 def users(args: argparse.Namespace) -> int:
-    from service.storage.db import Database
+    from pzdrig.service.storage.db import Database
 
     settings = _settings(args)
     db = Database(settings.database_path)
@@ -135,7 +134,7 @@ def _users_token(db, args: argparse.Namespace, database: Path) -> int:
 
 
 def _users_tokens(db, args: argparse.Namespace, database: Path) -> int:
-    from service.storage.users import token_active
+    from pzdrig.service.storage.users import token_active
 
     for row in db.tokens(args.name):
         state = "active" if token_active(row) else ("revoked" if row["revoked"] else "expired")

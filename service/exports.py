@@ -14,9 +14,8 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
-
-from service.storage.run_store import SAMPLES_DIR, read_run_samples
-from service.storage.segments import SAMPLE_SCHEMA, segment_paths
+from pzdrig.service.storage.run_store import SAMPLES_DIR, read_run_samples
+from pzdrig.service.storage.segments import SAMPLE_SCHEMA, segment_paths
 
 EXPORT_COLUMNS = ("time_s", "displacement_m", "velocity_m_s", "force_n", "voltage_v", "damper_temperature_c",
                   "step")

@@ -14,16 +14,15 @@ from pathlib import Path
 from typing import Any
 
 import can
-
-from rig.protocol.dbc import load_database
-from rig.records import Sample
-from service.engine.capture import Capture
-from service.engine.documents import SAMPLE_DATA_KEYS, DocumentRouter
-from service.engine.states import RunState, RunStateMachine
-from service.sequences import Sequence
-from service.storage.db import Database
-from service.storage.run_store import RunJsonWriter, read_run_json, run_dir
-from service.storage.segments import SegmentWriter
+from pzdrig.rig.protocol.dbc import load_database
+from pzdrig.rig.records import Sample
+from pzdrig.service.engine.capture import Capture
+from pzdrig.service.engine.documents import SAMPLE_DATA_KEYS, DocumentRouter
+from pzdrig.service.engine.states import RunState, RunStateMachine
+from pzdrig.service.sequences import Sequence
+from pzdrig.service.storage.db import Database
+from pzdrig.service.storage.run_store import RunJsonWriter, read_run_json, run_dir
+from pzdrig.service.storage.segments import SegmentWriter
 
 SINE_MODE = 1
 

@@ -11,13 +11,14 @@ import time
 from pathlib import Path
 from typing import Any
 
+from pzdrig.service.engine.engine import RunEngine
+from pzdrig.service.engine.live import LiveHub
+from pzdrig.service.jobs.runner import JobRunner
+from pzdrig.service.sequences import RigEnvelope, Sequence, check_against_rig, link_sample_rate_limit_hz
+from pzdrig.service.settings import Settings
+from pzdrig.service.storage.db import Database
+
 from pzdrig import __version__
-from service.engine.engine import RunEngine
-from service.engine.live import LiveHub
-from service.jobs.runner import JobRunner
-from service.sequences import RigEnvelope, Sequence, check_against_rig, link_sample_rate_limit_hz
-from service.settings import Settings
-from service.storage.db import Database
 
 log = logging.getLogger(__name__)
 
@@ -27,9 +28,8 @@ def freeze_heap() -> None:
     reach (``gc.freeze``): a full collection over the whole heap would otherwise pause all threads,
     CAN reader and heartbeat included, for longer than the rig's 100 ms watchdog."""
     import asammdf  # noqa: F401
-
-    import service.exports  # noqa: F401
-    import service.plots  # noqa: F401
+    import pzdrig.service.exports  # noqa: F401
+    import pzdrig.service.plots  # noqa: F401
 
     gc.collect()
     gc.freeze()
@@ -40,7 +40,7 @@ def new_run_id() -> str:
 
 
 def run_metadata() -> dict[str, Any]:
-    from rig.protocol.dbc import dbc_sha256
+    from pzdrig.rig.protocol.dbc import dbc_sha256
 
     return {"pzdrig_version": __version__, "dbc_sha256": dbc_sha256(), "host": socket.gethostname(),
             "python": platform.python_version()}
@@ -70,12 +70,12 @@ class Service:
     @classmethod
     def build(cls, settings: Settings) -> Service:
         """Create the rig from settings: in-process sim (``settings.sim``) or the configured hardware."""
-        from rig.config import RigConfig
-        from rig.rig import Rig
+        from pzdrig.rig.config import RigConfig
+        from pzdrig.rig.rig import Rig
 
         sim = None
         if settings.sim:
-            from rig.sim import SimulatedRig
+            from pzdrig.rig.sim import SimulatedRig
 
             sim = SimulatedRig()
             sim.start()

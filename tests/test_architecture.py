@@ -33,14 +33,20 @@ HELPER_FOLDERS = ("tests", "bench")
 
 @dataclass(frozen=True)
 class Module:
-    name: str  # dotted, e.g. "rig.sim.damper"; a package's __init__ is the package's name
+    name: str  # dotted, e.g. "pzdrig.rig.sim.damper"; a package's __init__ is the package's name
     path: Path
     is_package: bool
+
+
+AREAS = ("rig", "service", "identify", "control")
+"""The folders installed under the ``pzdrig`` namespace (``rig/`` is ``pzdrig.rig``)."""
 
 
 def area_of(module: str) -> str:
     """'rig.sim' for rig/sim/, 'tests.<x>' for tests/<x>/, else the top-level folder."""
     parts = module.split(".")
+    if parts[0] == "pzdrig" and len(parts) > 1 and parts[1] in AREAS:
+        parts = parts[1:]
     return ".".join(parts[:2]) if parts[0] in ("rig", "tests") and len(parts) > 2 else parts[0]
 
 
@@ -82,6 +88,8 @@ class Project:
     def _module(self, path: Path) -> Module:
         parts = list(path.relative_to(self.root).with_suffix("").parts)
         is_package = parts[-1] == "__init__"
+        if parts[0] in AREAS:  # installed as pzdrig.<area> (pyproject's package-dir)
+            parts.insert(0, "pzdrig")
         return Module(".".join(parts[:-1] if is_package else parts), path, is_package)
 
     @cached_property
@@ -238,7 +246,7 @@ def test_every_cached_numba_kernel_is_under_the_cache_policy():
            for line in _cached_jit_calls(PROJECT.tree(m))]
     assert raw == [], "numba caching outside the policy:\n" + "\n".join(raw)
     kernel_modules = [m.name for m in PROJECT.modules.values() if "cached_njit" in m.path.read_text()]
-    assert {"control.plate", "rig.sim.plant", "rig.sim.response", "identify.kernels"} <= set(kernel_modules)
+    assert {"pzdrig.control.plate", "pzdrig.rig.sim.plant", "pzdrig.rig.sim.response", "pzdrig.identify.kernels"} <= set(kernel_modules)
     kernels = {f"{name}.{k}": v for name in kernel_modules for k, v in vars(importlib.import_module(name)).items()
                if isinstance(v, Dispatcher) and v.py_func.__module__ == name}
     assert len(kernels) >= 20
@@ -308,7 +316,7 @@ def sql_strings(tree: ast.AST) -> list[tuple[int, str]]:
 def test_no_sql_outside_service_storage():
     """Every SQL statement of the service is in service/storage/ (AST scan of its string constants)."""
     hits = [f"{m.path.relative_to(ROOT)}:{line}: {text[:60]!r}" for m in PROJECT.modules.values()
-            if m.name.startswith("service.") and not m.name.startswith("service.storage")
+            if m.name.startswith("pzdrig.service.") and not m.name.startswith("pzdrig.service.storage")
             for line, text in sql_strings(PROJECT.tree(m))]
     assert hits == [], "SQL outside service/storage/:\n" + "\n".join(hits)
 
@@ -373,3 +381,4 @@ def test_line_checker_lists_the_long_tracked_files(tmp_path):
     shutil.rmtree(tmp_path / ".git")
     assert long_modules(tmp_path, tracked_py_files(tmp_path, ("pkg",))) == [
         "pkg/long.py: 401 lines", "pkg/untracked.py: 500 lines"]
+

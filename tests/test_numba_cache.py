@@ -117,10 +117,10 @@ def test_cached_njit_refuses_a_cache_option():
 
 PLANT = """
     import json
-    import rig.sim.plant
-    from rig.sim.plant import Plant, run_steps
+    import pzdrig.rig.sim.plant
+    from pzdrig.rig.sim.plant import Plant, run_steps
 
-    assert rig.sim.plant.__file__.startswith({root!r}), rig.sim.plant.__file__
+    assert pzdrig.rig.sim.plant.__file__.startswith({root!r}), pzdrig.rig.sim.plant.__file__
     p = Plant()
     with p.lock:
         p.set_sampling(1000.0)
@@ -136,11 +136,13 @@ def test_the_rig_plant_sees_an_edit_of_the_damper_physics(tmp_path):
     """The project's own layout: ``rig.sim.plant.run_steps`` (cached) calls ``damper_step`` in
     rig/sim/damper.py. A copy of those files gets a damper whose returned force is 1 kN higher
     (its state, which the actuator reads, unchanged): the plant's recorded force moves by 1 kN."""
-    sim = tmp_path / "rig/sim"
+    sim = tmp_path / "pzdrig/rig/sim"  # the installed layout: rig/ is pzdrig.rig
     sim.mkdir(parents=True)
     for name in ("piezo", "damper", "amplifier_model", "actuator", "plant"):
         shutil.copy(ROOT / f"rig/sim/{name}.py", sim / f"{name}.py")
-    (tmp_path / "rig/__init__.py").write_text("")
+    for name in ("__init__", "numba_cache"):
+        shutil.copy(ROOT / f"pzdrig/{name}.py", tmp_path / f"pzdrig/{name}.py")
+    (tmp_path / "pzdrig/rig/__init__.py").write_text("")
     (sim / "__init__.py").write_text("")
     script = PLANT.format(root=str(tmp_path))
     before = _run(tmp_path, script)

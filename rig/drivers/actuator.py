@@ -12,11 +12,10 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import can
-
-from rig.link.can_link import CanLink
-from rig.protocol.codec import WIRE_UNIT_TO_SI, SampleDecoder
-from rig.protocol.dbc import ESTOP_MAGIC, HYDRAULICS_ENABLE_KEY
-from rig.protocol.enums import FaultAction, RigFaultCode, RigState, WaveformMode, label_of
+from pzdrig.rig.link.can_link import CanLink
+from pzdrig.rig.protocol.codec import WIRE_UNIT_TO_SI, SampleDecoder
+from pzdrig.rig.protocol.dbc import ESTOP_MAGIC, HYDRAULICS_ENABLE_KEY
+from pzdrig.rig.protocol.enums import FaultAction, RigFaultCode, RigState, WaveformMode, label_of
 
 MODE_STOP, MODE_SINE, MODE_HOLD, MODE_RAMP_TO_NEUTRAL = (int(WaveformMode.STOP), int(WaveformMode.SINE),
                                                          int(WaveformMode.HOLD), int(WaveformMode.RAMP_TO_NEUTRAL))

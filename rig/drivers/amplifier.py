@@ -10,9 +10,9 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
-from rig.config import VOLTAGE_MAX_V, VOLTAGE_MIN_V
-from rig.link.serial_link import SerialLink
-from rig.protocol import amplifier_lines as lines
+from pzdrig.rig.config import VOLTAGE_MAX_V, VOLTAGE_MIN_V
+from pzdrig.rig.link.serial_link import SerialLink
+from pzdrig.rig.protocol import amplifier_lines as lines
 
 SLEW_MIN_V_PER_S = 1.0
 SLEW_MAX_V_PER_S = 100_000.0

@@ -34,11 +34,10 @@ import threading
 import time
 
 import can
-
-from rig.config import RigConfig
-from rig.link.can_link import BUS_ERROR, CanLink
-from rig.link.errors import FaultCallback, LinkError, ignore_fault
-from rig.protocol.enums import HostState
+from pzdrig.rig.config import RigConfig
+from pzdrig.rig.link.can_link import BUS_ERROR, CanLink
+from pzdrig.rig.link.errors import FaultCallback, LinkError, ignore_fault
+from pzdrig.rig.protocol.enums import HostState
 
 HEARTBEAT_DEAD = "HEARTBEAT_DEAD"
 HOST_IDLE, HOST_RUNNING, HOST_FAULT = int(HostState.IDLE), int(HostState.RUNNING), int(HostState.FAULT)
@@ -183,7 +182,7 @@ class HeartbeatProcess:
         self.stop()
         self._stopping, self._last_words, self.max_interval_s = False, "", 0.0
         self._stderr = tempfile.TemporaryFile(mode="w+")  # noqa: SIM115 - closed in stop()
-        process = subprocess.Popen([sys.executable, "-m", "rig.drivers.heartbeat_child"], stdin=subprocess.PIPE,
+        process = subprocess.Popen([sys.executable, "-m", "pzdrig.rig.drivers.heartbeat_child"], stdin=subprocess.PIPE,
                                    stdout=subprocess.PIPE, stderr=self._stderr, bufsize=0)
         self._process = process
         config = {"bus_kwargs": self.bus_kwargs, "period_s": self.period_s, "host_timeout_s": self.host_timeout_s,

@@ -1,4 +1,4 @@
-"""The heartbeat sender as a process of its own: ``python -m rig.drivers.heartbeat_child``.
+"""The heartbeat sender as a process of its own: ``python -m pzdrig.rig.drivers.heartbeat_child``.
 
 It shares no GIL with the host (web server, CAN reader, storage), so a host thread holding the GIL
 or descheduled while holding it cannot stretch the heartbeat. It still only beats while the host is
@@ -42,8 +42,7 @@ from typing import IO
 
 import can
 from can.interfaces.socketcand.socketcand import convert_can_message_to_ascii_message
-
-from rig.protocol.dbc import load_database
+from pzdrig.rig.protocol.dbc import load_database
 
 EXIT_HOST_STALLED = 3
 EXIT_BUS_FAILED = 4

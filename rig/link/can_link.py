@@ -28,9 +28,8 @@ from typing import Any
 
 import can
 import cantools
-
-from rig.link.errors import FaultCallback, LinkError, ignore_fault
-from rig.protocol.dbc import load_database
+from pzdrig.rig.link.errors import FaultCallback, LinkError, ignore_fault
+from pzdrig.rig.protocol.dbc import load_database
 
 BUS_ERROR = "BUS_ERROR"
 READER_DEAD = "READER_DEAD"

@@ -13,8 +13,7 @@ import threading
 import time
 
 import serial
-
-from rig.link.errors import FaultCallback, LinkError, SerialLinkLost, ignore_fault
+from pzdrig.rig.link.errors import FaultCallback, LinkError, SerialLinkLost, ignore_fault
 
 try:
     from termios import error as _TermiosError  # pyserial's POSIX port lets it escape on a hung-up pty

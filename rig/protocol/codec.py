@@ -10,8 +10,7 @@ from __future__ import annotations
 import struct
 
 import cantools
-
-from rig.protocol.dbc import load_database
+from pzdrig.rig.protocol.dbc import load_database
 
 WIRE_UNIT_TO_SI = {"": 1.0, "mm": 1e-3, "mm/s": 1e-3, "N": 1.0, "bar": 1e5, "degC": 1.0, "Hz": 1.0}
 """Factor from a DBC wire unit to SI (m, m/s, N, Pa, °C, Hz)."""

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from enum import IntEnum
 
-from rig.protocol.dbc import load_database
+from pzdrig.rig.protocol.dbc import load_database
 
 
 def choices_enum(enum_name: str, message_name: str, signal_name: str) -> type[IntEnum]:

@@ -8,23 +8,23 @@ from __future__ import annotations
 
 import serial
 
-if "rig.sim" not in serial.protocol_handler_packages:
-    serial.protocol_handler_packages.append("rig.sim")
+if "pzdrig.rig.sim" not in serial.protocol_handler_packages:
+    serial.protocol_handler_packages.append("pzdrig.rig.sim")
 
 __all__ = ["SimulatedRig", "FaultInjector", "equivalent_damping_true"]
 
 
 def __getattr__(name: str):
     if name == "SimulatedRig":
-        from rig.sim.simulated_rig import SimulatedRig
+        from pzdrig.rig.sim.simulated_rig import SimulatedRig
 
         return SimulatedRig
     if name == "FaultInjector":
-        from rig.sim.faults import FaultInjector
+        from pzdrig.rig.sim.faults import FaultInjector
 
         return FaultInjector
     if name == "equivalent_damping_true":
-        from rig.sim.damper import equivalent_damping_true
+        from pzdrig.rig.sim.damper import equivalent_damping_true
 
         return equivalent_damping_true
     raise AttributeError(name)

@@ -12,9 +12,8 @@ from __future__ import annotations
 import threading
 
 import numpy as np
-
-from rig.sim.amplifier_model import AmplifierParams
-from rig.sim.plant import Plant
+from pzdrig.rig.sim.amplifier_model import AmplifierParams
+from pzdrig.rig.sim.plant import Plant
 
 IDENTITY = "PZDRIG,PZA-150,SIM{serial:05d},sim-1.0"
 STAT_OUTPUT_ON, STAT_SLEWING, STAT_CURRENT_LIMIT, STAT_FAULT = 1, 2, 4, 8

@@ -1,4 +1,4 @@
-"""Measure the physics' real-time factor and print the c_eq table. Run: ``python -m rig.sim.bench``.
+"""Measure the physics' real-time factor and print the c_eq table. Run: ``python -m pzdrig.rig.sim.bench``.
 
 Prints figures, then one JSON line. Real-time factor = simulated seconds per wall second, for the bare
 kernel (one long call) and for the firmware's pattern (1 ms advance calls at 5 kHz sampling).
@@ -9,9 +9,9 @@ from __future__ import annotations
 import json
 import time
 
-from rig.sim.damper import equivalent_damping_true
-from rig.sim.plant import Plant
-from rig.sim.simulated_rig import warm_up
+from pzdrig.rig.sim.damper import equivalent_damping_true
+from pzdrig.rig.sim.plant import Plant
+from pzdrig.rig.sim.simulated_rig import warm_up
 
 VOLTAGES_V = (-20.0, 0.0, 25.0, 50.0, 75.0, 100.0, 125.0, 150.0)
 

@@ -1,7 +1,7 @@
 """Re-derive the default valve geometry so that c_eq(1 Hz, 22 mm, 40 degC) spans c_min..c_max.
 
 Solves for the open gap and the stack's effective strain coefficient; prints the result. Run:
-``python -m rig.sim.calibrate``. The defaults in damper.py / piezo.py are the output of this script.
+``python -m pzdrig.rig.sim.calibrate``. The defaults in damper.py / piezo.py are the output of this script.
 """
 
 from __future__ import annotations
@@ -10,10 +10,9 @@ import dataclasses
 import json
 
 import numpy as np
+from pzdrig.rig.sim.damper import DamperParams, equivalent_damping_true
+from pzdrig.rig.sim.piezo import PiezoParams
 from scipy.optimize import least_squares
-
-from rig.sim.damper import DamperParams, equivalent_damping_true
-from rig.sim.piezo import PiezoParams
 
 C_MIN_N_S_M = 750.0
 C_MAX_N_S_M = 45_000.0

@@ -16,7 +16,7 @@ import socketserver
 import threading
 from typing import Any
 
-from rig.sim.simulated_rig import SimulatedRig
+from pzdrig.rig.sim.simulated_rig import SimulatedRig
 
 
 def handle_request(sim: SimulatedRig, request: dict[str, Any]) -> dict[str, Any]:

@@ -28,9 +28,9 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from pzdrig.rig.sim.piezo import PiezoParams, initial_piezo_state, piezo_step, walk_voltage
 
 from pzdrig.numba_cache import cached_njit
-from rig.sim.piezo import PiezoParams, initial_piezo_state, piezo_step, walk_voltage
 
 P_ATM_PA = 101_325.0
 

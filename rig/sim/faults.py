@@ -11,7 +11,7 @@ import threading
 from collections.abc import Callable
 from typing import Any
 
-from rig.sim.sensors import CHANNELS
+from pzdrig.rig.sim.sensors import CHANNELS
 
 # name -> default parameters (every accepted parameter is listed here)
 FAULTS: dict[str, dict[str, Any]] = {

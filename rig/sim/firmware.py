@@ -19,10 +19,9 @@ import threading
 import time
 
 import can
-
-from rig.sim.faults import FaultInjector
-from rig.sim.firmware_commands import FirmwareCommands
-from rig.sim.firmware_params import (
+from pzdrig.rig.sim.faults import FaultInjector
+from pzdrig.rig.sim.firmware_commands import FirmwareCommands
+from pzdrig.rig.sim.firmware_params import (
     CAN_ERR_BUSOFF,
     ENABLED_HOLD,
     RAMPING,
@@ -30,8 +29,8 @@ from rig.sim.firmware_params import (
     FirmwareLimits,
     FirmwareParams,
 )
-from rig.sim.plant import Plant
-from rig.sim.sensors import SensorModel
+from pzdrig.rig.sim.plant import Plant
+from pzdrig.rig.sim.sensors import SensorModel
 
 __all__ = ["FirmwareLimits", "FirmwareParams", "SimRigController"]
 

@@ -11,9 +11,8 @@ import logging
 import math
 
 import can
-
-from rig.protocol.dbc import ESTOP_MAGIC, HYDRAULICS_ENABLE_KEY
-from rig.sim.firmware_params import (
+from pzdrig.rig.protocol.dbc import ESTOP_MAGIC, HYDRAULICS_ENABLE_KEY
+from pzdrig.rig.sim.firmware_params import (
     ACTION_NONE,
     ACTION_RAMP,
     COMMAND_INVALID,
@@ -29,9 +28,9 @@ from rig.sim.firmware_params import (
     RUNNING,
     FirmwareLimits,
 )
-from rig.sim.firmware_supervision import FirmwareSupervision
+from pzdrig.rig.sim.firmware_supervision import FirmwareSupervision
 
-log = logging.getLogger("rig.sim.firmware")  # the firmware's one logger, whichever layer logs
+log = logging.getLogger("pzdrig.rig.sim.firmware")  # the firmware's one logger, whichever layer logs
 
 
 class FirmwareCommands(FirmwareSupervision):

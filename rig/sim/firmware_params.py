@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from rig.protocol.enums import FaultAction, RigFaultCode, RigState, WaveformMode
+from pzdrig.rig.protocol.enums import FaultAction, RigFaultCode, RigState, WaveformMode
 
 # rig_state, fault codes (bit n of fault_bits), actions and waveform modes: plain ints of the DBC's VAL_ tables
 DISABLED, ENABLED_HOLD, RUNNING, RAMPING, FAULT = map(int, (

@@ -12,15 +12,14 @@ import time
 
 import can
 import numpy as np
+from pzdrig.rig.protocol.dbc import load_database
+from pzdrig.rig.sim.fastframe import FastFrameEncoder
+from pzdrig.rig.sim.faults import FaultInjector
+from pzdrig.rig.sim.firmware_params import CAN_ERR_CRTL, FirmwareParams
+from pzdrig.rig.sim.plant import SR_F, SR_TEMP, SR_V, SR_X, Plant
+from pzdrig.rig.sim.sensors import SensorModel
 
-from rig.protocol.dbc import load_database
-from rig.sim.fastframe import FastFrameEncoder
-from rig.sim.faults import FaultInjector
-from rig.sim.firmware_params import CAN_ERR_CRTL, FirmwareParams
-from rig.sim.plant import SR_F, SR_TEMP, SR_V, SR_X, Plant
-from rig.sim.sensors import SensorModel
-
-log = logging.getLogger("rig.sim.firmware")  # the firmware's one logger, whichever layer logs
+log = logging.getLogger("pzdrig.rig.sim.firmware")  # the firmware's one logger, whichever layer logs
 
 
 class FirmwareStream:

@@ -10,9 +10,8 @@ import time
 
 import can
 import numpy as np
-
-from rig.sim.faults import FaultInjector
-from rig.sim.firmware_params import (
+from pzdrig.rig.sim.faults import FaultInjector
+from pzdrig.rig.sim.firmware_params import (
     ACTION_HOLD,
     ACTION_NONE,
     ACTION_RAMP,
@@ -30,9 +29,9 @@ from rig.sim.firmware_params import (
     FirmwareLimits,
     FirmwareParams,
 )
-from rig.sim.firmware_stream import FirmwareStream
-from rig.sim.plant import Plant
-from rig.sim.sensors import SensorModel
+from pzdrig.rig.sim.firmware_stream import FirmwareStream
+from pzdrig.rig.sim.plant import Plant
+from pzdrig.rig.sim.sensors import SensorModel
 
 
 class FirmwareSupervision(FirmwareStream):

@@ -12,9 +12,7 @@ import threading
 from dataclasses import dataclass, field
 
 import numpy as np
-
-from pzdrig.numba_cache import cached_njit
-from rig.sim.actuator import (
+from pzdrig.rig.sim.actuator import (
     AC_ENABLED,
     AC_MODE,
     AC_PS_TARGET,
@@ -30,9 +28,11 @@ from rig.sim.actuator import (
     actuator_step,
     reference_step,
 )
-from rig.sim.amplifier_model import AMS_V, N_AMP_STATE, AmplifierParams, amplifier_step
-from rig.sim.damper import DS_F, DS_T, DamperParams, damper_step, initial_damper_state
-from rig.sim.piezo import PZ_CAP, PiezoParams, initial_piezo_state, piezo_step
+from pzdrig.rig.sim.amplifier_model import AMS_V, N_AMP_STATE, AmplifierParams, amplifier_step
+from pzdrig.rig.sim.damper import DS_F, DS_T, DamperParams, damper_step, initial_damper_state
+from pzdrig.rig.sim.piezo import PZ_CAP, PiezoParams, initial_piezo_state, piezo_step
+
+from pzdrig.numba_cache import cached_njit
 
 # amplifier command vector
 AMC_TARGET, AMC_SLEW = range(2)
@@ -144,7 +144,7 @@ class Plant:
         cycles: int,
         approach_velocity_m_s: float,
     ) -> None:
-        from rig.sim.actuator import (
+        from pzdrig.rig.sim.actuator import (
             AC_AMP,
             AC_CYCLES,
             AC_OFFSET,
@@ -204,9 +204,9 @@ class Plant:
 
     # -- truth (noise-free state) ----------------------------------------------------------------
     def truth(self) -> dict:
-        from rig.sim.actuator import AS_CYCLES, AS_FCMD, AS_V
-        from rig.sim.amplifier_model import AMS_I, AMS_ILIMIT, AMS_SLEWING
-        from rig.sim.damper import DS_GAP, DS_P1, DS_P2
+        from pzdrig.rig.sim.actuator import AS_CYCLES, AS_FCMD, AS_V
+        from pzdrig.rig.sim.amplifier_model import AMS_I, AMS_ILIMIT, AMS_SLEWING
+        from pzdrig.rig.sim.damper import DS_GAP, DS_P1, DS_P2
 
         return {
             "time_s": self.time_s,

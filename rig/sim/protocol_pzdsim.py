@@ -11,9 +11,8 @@ import threading
 import urllib.parse
 
 import serial
+from pzdrig.rig.sim.amplifier_device import LineEndpoint, lookup_endpoint
 from serial.serialutil import PortNotOpenError, SerialBase, SerialException, Timeout
-
-from rig.sim.amplifier_device import LineEndpoint, lookup_endpoint
 
 
 class Serial(SerialBase):

@@ -12,7 +12,7 @@ import select
 import threading
 import tty
 
-from rig.sim.amplifier_device import LineEndpoint
+from pzdrig.rig.sim.amplifier_device import LineEndpoint
 
 
 class PtyEndpoint:

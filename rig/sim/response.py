@@ -11,11 +11,11 @@ latency): what is left of an identified lag beyond this truth is the rig's comma
 from __future__ import annotations
 
 import numpy as np
+from pzdrig.rig.sim.amplifier_model import AMS_V, N_AMP_STATE, AmplifierParams, amplifier_step
+from pzdrig.rig.sim.damper import DamperParams, damper_step, initial_damper_state
+from pzdrig.rig.sim.piezo import PZS_S, PiezoParams, initial_piezo_state, piezo_step, walk_voltage
 
 from pzdrig.numba_cache import cached_njit
-from rig.sim.amplifier_model import AMS_V, N_AMP_STATE, AmplifierParams, amplifier_step
-from rig.sim.damper import DamperParams, damper_step, initial_damper_state
-from rig.sim.piezo import PZS_S, PiezoParams, initial_piezo_state, piezo_step, walk_voltage
 
 
 @cached_njit

@@ -18,12 +18,11 @@ import os
 import threading
 
 import can
-
-from rig.sim.amplifier_device import LineEndpoint, SimAmplifier, register_endpoint, unregister_endpoint
-from rig.sim.faults import FaultInjector
-from rig.sim.firmware import FirmwareParams, SimRigController
-from rig.sim.plant import Plant, PlantParams
-from rig.sim.sensors import SensorModel, SensorParams
+from pzdrig.rig.sim.amplifier_device import LineEndpoint, SimAmplifier, register_endpoint, unregister_endpoint
+from pzdrig.rig.sim.faults import FaultInjector
+from pzdrig.rig.sim.firmware import FirmwareParams, SimRigController
+from pzdrig.rig.sim.plant import Plant, PlantParams
+from pzdrig.rig.sim.sensors import SensorModel, SensorParams
 
 _COUNTER = itertools.count(1)
 _WARM = threading.Lock()
@@ -122,7 +121,7 @@ class SimulatedRig:
 
     def rig_config(self, **overrides):
         """A ``rig.config.RigConfig`` pointing pzdrig at this sim (extra fields via overrides)."""
-        from rig.config import CanConfig, RigConfig
+        from pzdrig.rig.config import CanConfig, RigConfig
 
         return RigConfig(
             can=CanConfig(interface="virtual", channel=self.channel),

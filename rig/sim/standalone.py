@@ -12,11 +12,11 @@ import signal
 import sys
 import threading
 
-from rig.sim.amplifier_device import LineEndpoint
-from rig.sim.control import ControlServer
-from rig.sim.pty_endpoint import PtyEndpoint
-from rig.sim.simulated_rig import SimulatedRig
-from rig.sim.socketcand_server import SocketcandServer
+from pzdrig.rig.sim.amplifier_device import LineEndpoint
+from pzdrig.rig.sim.control import ControlServer
+from pzdrig.rig.sim.pty_endpoint import PtyEndpoint
+from pzdrig.rig.sim.simulated_rig import SimulatedRig
+from pzdrig.rig.sim.socketcand_server import SocketcandServer
 
 
 def run(

@@ -10,9 +10,7 @@ from fastapi import FastAPI
 from fastapi.middleware.cors import CORSMiddleware
 from fastapi.responses import FileResponse
 from fastapi.staticfiles import StaticFiles
-
-from pzdrig import __version__
-from service.api import (
+from pzdrig.service.api import (
     errors,
     routes_catalog,
     routes_events,
@@ -22,10 +20,12 @@ from service.api import (
     routes_tokens,
     routes_uploads,
 )
-from service.api.audit import AuditMiddleware
-from service.api.links import serve_links
-from service.api.sign_in_limit import SignInLimiter
-from service.runtime import Service
+from pzdrig.service.api.audit import AuditMiddleware
+from pzdrig.service.api.links import serve_links
+from pzdrig.service.api.sign_in_limit import SignInLimiter
+from pzdrig.service.runtime import Service
+
+from pzdrig import __version__
 
 API_PREFIX = "/api/v1"
 WEB_DIR = Path(__file__).resolve().parents[1] / "web"

@@ -13,10 +13,9 @@ from dataclasses import dataclass
 
 from fastapi import Depends, HTTPException, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
-
-from service.api.deps import DatabaseDep
-from service.api.sign_in_limit import SignInLimiter
-from service.storage.users import ROLES, token_active
+from pzdrig.service.api.deps import DatabaseDep
+from pzdrig.service.api.sign_in_limit import SignInLimiter
+from pzdrig.service.storage.users import ROLES, token_active
 
 bearer = HTTPBearer(auto_error=False, description="token from `pzdrig users add NAME --role ROLE`")
 

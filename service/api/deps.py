@@ -8,10 +8,9 @@ from __future__ import annotations
 from typing import Annotated
 
 from fastapi import Depends, Request
-
-from service.jobs.runner import JobRunner
-from service.runtime import Service
-from service.storage.db import Database
+from pzdrig.service.jobs.runner import JobRunner
+from pzdrig.service.runtime import Service
+from pzdrig.service.storage.db import Database
 
 
 def get_service(request: Request) -> Service:

@@ -15,11 +15,10 @@ from typing import Any
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
+from pzdrig.service.engine.states import InvalidTransition
+from pzdrig.service.sequences import LimitError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
-
-from service.engine.states import InvalidTransition
-from service.sequences import LimitError
 
 ERROR_KINDS = {400: "bad_request", 401: "unauthorized", 403: "forbidden", 404: "not_found", 405: "method_not_allowed",
                409: "conflict", 422: "validation_error", 429: "too_many_requests", 503: "unavailable"}

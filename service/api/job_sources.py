@@ -7,8 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from fastapi.exceptions import RequestValidationError
-
-from service.sources import SourceError, public_text, resolve_sources
+from pzdrig.service.sources import SourceError, public_text, resolve_sources
 
 
 def public_roots(service: Any) -> list[tuple[Path, str, str]]:

@@ -5,15 +5,14 @@ from __future__ import annotations
 from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
-
-from service.api.params import (
+from pzdrig.service.api.params import (
     DAMPER_ID_MAX_LENGTH,
     DAMPER_ID_PATTERN,
     JOB_ID_LENGTH,
     JOB_ID_PATTERN,
     SQLITE_INTEGER_MAX,
 )
-from service.sequences import Sequence
+from pzdrig.service.sequences import Sequence
 
 
 class DamperIn(BaseModel):

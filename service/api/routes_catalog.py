@@ -7,14 +7,13 @@ import time
 from typing import Any
 
 from fastapi import APIRouter, Body, Depends, HTTPException, Query, Request
-
-from service.api import auth
-from service.api.deps import DatabaseDep, ServiceDep
-from service.api.errors import SequenceLimitErrors
-from service.api.models import DamperIn, SequenceIn, UserIn
-from service.api.params import DamperId, SequenceId, TemplateName
-from service.sequences import TEMPLATES, Sequence
-from service.storage.sql_access import AlreadyExists
+from pzdrig.service.api import auth
+from pzdrig.service.api.deps import DatabaseDep, ServiceDep
+from pzdrig.service.api.errors import SequenceLimitErrors
+from pzdrig.service.api.models import DamperIn, SequenceIn, UserIn
+from pzdrig.service.api.params import DamperId, SequenceId, TemplateName
+from pzdrig.service.sequences import TEMPLATES, Sequence
+from pzdrig.service.storage.sql_access import AlreadyExists
 
 router = APIRouter()
 

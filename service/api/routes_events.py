@@ -6,11 +6,10 @@ import asyncio
 
 from fastapi import APIRouter, Depends, HTTPException, Query, Request
 from fastapi.responses import StreamingResponse
-
-from service.api import auth
-from service.api.deps import ServiceDep
-from service.api.params import RunId
-from service.runtime import Service
+from pzdrig.service.api import auth
+from pzdrig.service.api.deps import ServiceDep
+from pzdrig.service.api.params import RunId
+from pzdrig.service.runtime import Service
 
 router = APIRouter(tags=["events"])
 KEEPALIVE_S = 10.0

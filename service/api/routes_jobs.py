@@ -14,16 +14,15 @@ from typing import Any
 
 from fastapi import APIRouter, Depends, HTTPException, Request
 from fastapi.responses import Response
-
-from service.api import auth
-from service.api.deps import DatabaseDep, JobsDep, ServiceDep
-from service.api.job_sources import public_error, source_paths
-from service.api.models import IdentificationIn, ValidationIn
-from service.api.params import DamperId, JobId, PlotName
-from service.jobs.identification import CONTROLLER_FILE, REPORT_FILE, job_dir, run_identification_job
-from service.jobs.runner import JobCancelled, JobOutput, JobQueueFull, JobRunnerStopped
-from service.jsonable import jsonable
-from service.runtime import Service, new_run_id
+from pzdrig.service.api import auth
+from pzdrig.service.api.deps import DatabaseDep, JobsDep, ServiceDep
+from pzdrig.service.api.job_sources import public_error, source_paths
+from pzdrig.service.api.models import IdentificationIn, ValidationIn
+from pzdrig.service.api.params import DamperId, JobId, PlotName
+from pzdrig.service.jobs.identification import CONTROLLER_FILE, REPORT_FILE, job_dir, run_identification_job
+from pzdrig.service.jobs.runner import JobCancelled, JobOutput, JobQueueFull, JobRunnerStopped
+from pzdrig.service.jsonable import jsonable
+from pzdrig.service.runtime import Service, new_run_id
 
 router = APIRouter(tags=["identification"])
 
@@ -61,7 +60,7 @@ def start_identification(body: IdentificationIn, request: Request, service: Serv
 def require_identify() -> None:
     """503 unless the identify area is installed."""
     try:
-        import identify.jobs  # noqa: F401
+        import pzdrig.identify.jobs  # noqa: F401
     except ImportError as exc:
         raise HTTPException(503, f"identification is not available: {exc}") from exc
 
@@ -172,7 +171,7 @@ def validate(body: ValidationIn, request: Request, service: ServiceDep,
     if not path.is_file():
         raise HTTPException(404, f"identification '{body.identification_id}' has no controller export")
     try:
-        from control.validation import run_validation
+        from pzdrig.control.validation import run_validation
     except ImportError as exc:
         raise HTTPException(503, f"validation is not available: {exc}") from exc
     job_id = "valid-" + new_run_id()

@@ -7,11 +7,10 @@ import time
 from typing import Any
 
 from fastapi import APIRouter, Depends, Request
-
-from service.api import auth
-from service.api.deps import ServiceDep
-from service.api.models import EstopRequest
-from service.jsonable import jsonable
+from pzdrig.service.api import auth
+from pzdrig.service.api.deps import ServiceDep
+from pzdrig.service.api.models import EstopRequest
+from pzdrig.service.jsonable import jsonable
 
 router = APIRouter(tags=["rig"])
 

@@ -10,17 +10,16 @@ from typing import Any
 
 from fastapi import APIRouter, Depends, HTTPException, Query, Request
 from fastapi.responses import FileResponse, JSONResponse, Response, StreamingResponse
+from pzdrig.service import exports, plots
+from pzdrig.service.api import auth
+from pzdrig.service.api.deps import ServiceDep
+from pzdrig.service.api.errors import SequenceLimitErrors
+from pzdrig.service.api.models import AbortRequest, RunRequest
+from pzdrig.service.api.params import LoopKind, RunId, StepFilter
+from pzdrig.service.runtime import Service, new_run_id
+from pzdrig.service.sequences import Sequence
+from pzdrig.service.storage.run_store import read_run_json, run_dir
 from starlette.background import BackgroundTask
-
-from service import exports, plots
-from service.api import auth
-from service.api.deps import ServiceDep
-from service.api.errors import SequenceLimitErrors
-from service.api.models import AbortRequest, RunRequest
-from service.api.params import LoopKind, RunId, StepFilter
-from service.runtime import Service, new_run_id
-from service.sequences import Sequence
-from service.storage.run_store import read_run_json, run_dir
 
 router = APIRouter(tags=["runs"])
 
@@ -175,7 +174,7 @@ def loop_plot(run_id: RunId, service: ServiceDep, kind: LoopKind = "both",
 def replay(run_id: RunId, request: Request, service: ServiceDep,
            principal: auth.Principal = Depends(auth.operator)) -> dict[str, Any]:
     """Replay the run's recorded CAN log into a new capture (a new run id)."""
-    from service.replay import replay_run
+    from pzdrig.service.replay import replay_run
 
     existing_run_dir(service, run_id)
     try:

@@ -10,12 +10,11 @@ import time
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Body, Depends, HTTPException, Path, Request
-
-from service.api import auth
-from service.api.deps import DatabaseDep
-from service.api.models import TokenIn
-from service.storage.db import Database
-from service.storage.users import token_active
+from pzdrig.service.api import auth
+from pzdrig.service.api.deps import DatabaseDep
+from pzdrig.service.api.models import TokenIn
+from pzdrig.service.storage.db import Database
+from pzdrig.service.storage.users import token_active
 
 router = APIRouter(tags=["users"])
 USER_NAME_PATTERN = r"^[A-Za-z0-9_.@-]+$"

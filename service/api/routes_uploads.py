@@ -11,14 +11,13 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Depends, File, Form, HTTPException, Request, UploadFile
 from fastapi.exceptions import RequestValidationError
 from pydantic import ValidationError
-
-from service.api import auth
-from service.api.deps import ServiceDep
-from service.api.models import IdentificationIn
-from service.api.routes_jobs import launch_job, require_identify
-from service.jobs.identification import job_dir
-from service.runtime import new_run_id
-from service.sources import SourceError, check_manifest_files
+from pzdrig.service.api import auth
+from pzdrig.service.api.deps import ServiceDep
+from pzdrig.service.api.models import IdentificationIn
+from pzdrig.service.api.routes_jobs import launch_job, require_identify
+from pzdrig.service.jobs.identification import job_dir
+from pzdrig.service.runtime import new_run_id
+from pzdrig.service.sources import SourceError, check_manifest_files
 
 router = APIRouter(tags=["identification"])
 FILE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,99}$")

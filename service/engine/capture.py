@@ -17,8 +17,8 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from rig.records import Sample
-from service.storage.segments import SegmentWriter
+from pzdrig.rig.records import Sample
+from pzdrig.service.storage.segments import SegmentWriter
 
 COUNTER_MODULO = 1 << 16
 

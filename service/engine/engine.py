@@ -18,17 +18,17 @@ from collections import deque
 from collections.abc import Callable, Mapping
 from pathlib import Path
 
-from rig.records import Fault
-from service.engine.can_log import FrameTap
-from service.engine.capture import SampleFeed
-from service.engine.executor import EngineOptions, Executor
-from service.engine.live import LiveHub
-from service.engine.ports import Clock, RealClock, RigPort
-from service.engine.run import ActiveRun
-from service.engine.states import InvalidTransition, RunRequest, RunState
-from service.sequences import Sequence
-from service.storage.db import Database
-from service.storage.run_store import mark_interrupted, run_dir
+from pzdrig.rig.records import Fault
+from pzdrig.service.engine.can_log import FrameTap
+from pzdrig.service.engine.capture import SampleFeed
+from pzdrig.service.engine.executor import EngineOptions, Executor
+from pzdrig.service.engine.live import LiveHub
+from pzdrig.service.engine.ports import Clock, RealClock, RigPort
+from pzdrig.service.engine.run import ActiveRun
+from pzdrig.service.engine.states import InvalidTransition, RunRequest, RunState
+from pzdrig.service.sequences import Sequence
+from pzdrig.service.storage.db import Database
+from pzdrig.service.storage.run_store import mark_interrupted, run_dir
 
 log = logging.getLogger(__name__)
 

@@ -15,16 +15,16 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
-from service.engine.can_log import FrameTap
-from service.engine.capture import SampleFeed
-from service.engine.live import LiveHub
-from service.engine.ports import Clock, RigPort
-from service.engine.procedures import StepContext, procedure_for
-from service.engine.recorder import DatabaseWriteError, Recorder
-from service.engine.run import ActiveRun, RunAborted, RunFailed, StepHeld
-from service.engine.states import RunState
-from service.storage.db import Database
-from service.storage.durable import StoreWriteError
+from pzdrig.service.engine.can_log import FrameTap
+from pzdrig.service.engine.capture import SampleFeed
+from pzdrig.service.engine.live import LiveHub
+from pzdrig.service.engine.ports import Clock, RigPort
+from pzdrig.service.engine.procedures import StepContext, procedure_for
+from pzdrig.service.engine.recorder import DatabaseWriteError, Recorder
+from pzdrig.service.engine.run import ActiveRun, RunAborted, RunFailed, StepHeld
+from pzdrig.service.engine.states import RunState
+from pzdrig.service.storage.db import Database
+from pzdrig.service.storage.durable import StoreWriteError
 
 log = logging.getLogger(__name__)
 

@@ -13,9 +13,8 @@ from collections.abc import Callable, Mapping
 from typing import Protocol
 
 import can
-
-from rig.config import RigLimits
-from rig.records import Fault, RigStatus, Sample
+from pzdrig.rig.config import RigLimits
+from pzdrig.rig.records import Fault, RigStatus, Sample
 
 
 class RigPort(Protocol):

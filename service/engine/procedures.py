@@ -18,13 +18,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from rig.protocol.enums import RigState
-from service.engine.capture import SampleFeed, StepWindow
-from service.engine.ports import Clock, RigPort
-from service.engine.recorder import Document, Recorder, RowValue
-from service.engine.run import ActiveRun, RunFailed, StepHeld
-from service.engine.voltage_switch import VoltageSchedule
-from service.sequences import SequenceStep, VoltageSwitch
+from pzdrig.rig.protocol.enums import RigState
+from pzdrig.service.engine.capture import SampleFeed, StepWindow
+from pzdrig.service.engine.ports import Clock, RigPort
+from pzdrig.service.engine.recorder import Document, Recorder, RowValue
+from pzdrig.service.engine.run import ActiveRun, RunFailed, StepHeld
+from pzdrig.service.engine.voltage_switch import VoltageSchedule
+from pzdrig.service.sequences import SequenceStep, VoltageSwitch
 
 MAX_WIRE_CYCLES = 4095
 RUN_OUT_CYCLES = 1  # commanded after the recorded cycles, so the stop (and command latency) is never recorded

@@ -16,19 +16,19 @@ import sqlite3
 from collections.abc import Callable, Mapping
 from pathlib import Path
 
-from service.engine.can_log import FrameTap
-from service.engine.capture import Capture, CounterGap, StepWindow
-from service.engine.documents import SAMPLE_DATA_KEYS, DocumentRouter
-from service.engine.live import LiveHub
-from service.engine.ports import Clock, RigPort
-from service.engine.run import ActiveRun
-from service.engine.states import TERMINAL_STATES, RunState
-from service.engine.store_failure import StoreFailureHandler
-from service.jsonable import jsonable
-from service.storage.can_log_file import DurableASCWriter, DurableBLFWriter, open_can_log
-from service.storage.db import Database
-from service.storage.run_store import RunJsonWriter, current_segment_names, discard_segments, run_dir
-from service.storage.segments import SegmentWriter
+from pzdrig.service.engine.can_log import FrameTap
+from pzdrig.service.engine.capture import Capture, CounterGap, StepWindow
+from pzdrig.service.engine.documents import SAMPLE_DATA_KEYS, DocumentRouter
+from pzdrig.service.engine.live import LiveHub
+from pzdrig.service.engine.ports import Clock, RigPort
+from pzdrig.service.engine.run import ActiveRun
+from pzdrig.service.engine.states import TERMINAL_STATES, RunState
+from pzdrig.service.engine.store_failure import StoreFailureHandler
+from pzdrig.service.jsonable import jsonable
+from pzdrig.service.storage.can_log_file import DurableASCWriter, DurableBLFWriter, open_can_log
+from pzdrig.service.storage.db import Database
+from pzdrig.service.storage.run_store import RunJsonWriter, current_segment_names, discard_segments, run_dir
+from pzdrig.service.storage.segments import SegmentWriter
 
 log = logging.getLogger(__name__)
 

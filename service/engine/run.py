@@ -13,10 +13,10 @@ import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from service.engine.capture import Capture
-from service.engine.documents import DocumentRouter
-from service.engine.states import RunState, RunStateMachine
-from service.sequences import Sequence
+from pzdrig.service.engine.capture import Capture
+from pzdrig.service.engine.documents import DocumentRouter
+from pzdrig.service.engine.states import RunState, RunStateMachine
+from pzdrig.service.sequences import Sequence
 
 
 class RunAborted(Exception):

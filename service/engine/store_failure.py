@@ -15,9 +15,9 @@ import logging
 import threading
 import time
 
-from service.engine.live import LiveHub
-from service.engine.ports import RigPort
-from service.engine.run import ActiveRun
+from pzdrig.service.engine.live import LiveHub
+from pzdrig.service.engine.ports import RigPort
+from pzdrig.service.engine.run import ActiveRun
 
 log = logging.getLogger(__name__)
 

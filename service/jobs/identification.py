@@ -7,10 +7,10 @@ import json
 from pathlib import Path
 from typing import Any
 
-from service.engine.live import LiveHub
-from service.jobs.runner import JobControl, JobOutput
-from service.jsonable import jsonable
-from service.storage.run_store import write_json_atomic
+from pzdrig.service.engine.live import LiveHub
+from pzdrig.service.jobs.runner import JobControl, JobOutput
+from pzdrig.service.jsonable import jsonable
+from pzdrig.service.storage.run_store import write_json_atomic
 
 CONTROLLER_FILE = "controller.json"
 REPORT_FILE = "report.txt"
@@ -25,7 +25,7 @@ def run_identification_job(control: JobControl, *, hub: LiveHub, data_dir: Path,
                            seed: int) -> JobOutput:
     """Identify ``model`` from ``sources``; progress goes to the job's row and the live events (``identification``),
     and a cancellation stops the fit at its next progress report (JobCancelled)."""
-    from identify.jobs import run_identification
+    from pzdrig.identify.jobs import run_identification
 
     job_id = control.job.job_id
 

@@ -19,7 +19,7 @@ from concurrent.futures import Future
 from dataclasses import dataclass, field
 from typing import Any
 
-from service.storage.db import Database
+from pzdrig.service.storage.db import Database
 
 log = logging.getLogger(__name__)
 STOPPED_REASON = "service stopped before the job finished"

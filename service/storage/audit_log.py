@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 from typing import Any
 
-from service.storage.sql_access import SqlAccess
+from pzdrig.service.storage.sql_access import SqlAccess
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS audit (

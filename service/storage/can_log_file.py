@@ -19,8 +19,7 @@ import os
 from pathlib import Path
 
 import can
-
-from service.storage.durable import StoreWriteError, fsync_dir
+from pzdrig.service.storage.durable import StoreWriteError, fsync_dir
 
 STORE = "CAN log"
 

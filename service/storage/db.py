@@ -24,11 +24,11 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from service.storage import audit_log, catalog, jobs, users
-from service.storage.audit_log import AuditStore
-from service.storage.catalog import CatalogStore
-from service.storage.jobs import JobStore
-from service.storage.users import ROLES, UserStore, hash_token, token_active
+from pzdrig.service.storage import audit_log, catalog, jobs, users
+from pzdrig.service.storage.audit_log import AuditStore
+from pzdrig.service.storage.catalog import CatalogStore
+from pzdrig.service.storage.jobs import JobStore
+from pzdrig.service.storage.users import ROLES, UserStore, hash_token, token_active
 
 __all__ = ["ACTIVE_RUN_STATES", "ROLES", "Database", "hash_token", "token_active"]
 

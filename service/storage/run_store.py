@@ -16,8 +16,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from service.storage.durable import StoreWriteError, write_bytes_durably
-from service.storage.segments import read_samples, segment_paths
+from pzdrig.service.storage.durable import StoreWriteError, write_bytes_durably
+from pzdrig.service.storage.segments import read_samples, segment_paths
 
 RUN_JSON = "run.json"
 SAMPLES_DIR = "samples"

@@ -20,8 +20,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
-
-from service.storage.durable import StoreWriteError, remove_quietly, replace_durably
+from pzdrig.service.storage.durable import StoreWriteError, remove_quietly, replace_durably
 
 log = logging.getLogger(__name__)
 

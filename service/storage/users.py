@@ -8,7 +8,7 @@ import sqlite3
 import time
 from typing import Any
 
-from service.storage.sql_access import AlreadyExists, SqlAccess
+from pzdrig.service.storage.sql_access import AlreadyExists, SqlAccess
 
 ROLES = ("viewer", "operator", "engineer", "admin")
 

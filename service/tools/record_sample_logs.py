@@ -1,7 +1,7 @@
 """Record ``sample_logs/``: the characterisation sweep on the in-process simulated rig.
 
-    python -m service.tools.record_sample_logs [--out sample_logs] [--voltages 8] [--cycles 4]
-    python -m service.tools.record_sample_logs --voltage-switch-v 150 --half-period-s 0.5   # input lag
+    python -m pzdrig.service.tools.record_sample_logs [--out sample_logs] [--voltages 8] [--cycles 4]
+    python -m pzdrig.service.tools.record_sample_logs --voltage-switch-v 150 --half-period-s 0.5   # input lag
 
 Runs the "characterisation" template (1 Hz, 22 mm, -20..150 V, 1 kHz) through the real run engine,
 then copies the run directory (run.json, samples/, can.blf) to ``<out>/<name>/`` and adds
@@ -20,11 +20,11 @@ import tempfile
 import time
 from pathlib import Path
 
-from service.exports import iter_csv
-from service.runtime import Service, new_run_id
-from service.sequences import CharacterisationTemplate, InputLagTemplate, Sequence
-from service.settings import Settings
-from service.storage.run_store import run_dir
+from pzdrig.service.exports import iter_csv
+from pzdrig.service.runtime import Service, new_run_id
+from pzdrig.service.sequences import CharacterisationTemplate, InputLagTemplate, Sequence
+from pzdrig.service.settings import Settings
+from pzdrig.service.storage.run_store import run_dir
 
 TERMINAL = {"completed", "aborted", "failed", "interrupted"}
 

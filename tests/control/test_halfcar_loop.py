@@ -4,14 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from control import excitation
-from control.damper import damper_from_controller_model, ideal_damper
-from control.halfcar import HalfCarParams
-from control.metrics import compute_metrics
-from control.reference_model import sim_pzd_reference_model
-from control.scenarios import get_scenario
-from control.simulate import LawSpec, simulate
+from pzdrig.control import excitation
+from pzdrig.control.damper import damper_from_controller_model, ideal_damper
+from pzdrig.control.halfcar import HalfCarParams
+from pzdrig.control.metrics import compute_metrics
+from pzdrig.control.reference_model import sim_pzd_reference_model
+from pzdrig.control.scenarios import get_scenario
+from pzdrig.control.simulate import LawSpec, simulate
 
 
 def _linear_acc_k_amplitude(p: HalfCarParams, c: float, zeta0: float, f: float, wavelength: float) -> float:
@@ -134,7 +133,7 @@ def test_input_lag_costs_comfort(reference_models) -> None:
 
 
 def test_simulated_pzd_physics_in_the_loop(reference_models) -> None:
-    from control.damper import sim_pzd_damper
+    from pzdrig.control.damper import sim_pzd_damper
 
     truth = sim_pzd_damper(damper_from_controller_model(reference_models[0.0], "reference"))
     sc = get_scenario("seed-fig6").with_(duration_s=8.0, settle_s=4.0)

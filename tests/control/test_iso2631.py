@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from control import iso2631
+from pzdrig.control import iso2631
 
 # ISO 2631-1:1997, Table 3 (principal weightings, factors x 1000), one-third-octave bands 0.5..80 Hz.
 # The table is computed at the exact band centres 10^(n/10) Hz, n = -3..19.

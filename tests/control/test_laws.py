@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from pzdrig.control.laws import comfort_forces, force_box, requested_damping, wheel_forces
 from scipy.optimize import linprog, lsq_linear, minimize
-
-from control.laws import comfort_forces, force_box, requested_damping, wheel_forces
 
 N_CASES = 1000
 C_MIN, C_MAX = 750.0, 45000.0

@@ -9,10 +9,9 @@ import sys
 
 import numpy as np
 import pytest
-
-from control import iso2631, scenarios
-from control.reproduction import run_case, sensitivity
-from control.validation import run_validation
+from pzdrig.control import iso2631, scenarios
+from pzdrig.control.reproduction import run_case, sensitivity
+from pzdrig.control.validation import run_validation
 
 
 @pytest.fixture(scope="module")
@@ -126,7 +125,7 @@ def _export_document(model) -> dict:
 
 
 def test_run_validation_with_an_identify_export_file(tmp_path) -> None:
-    from control.reference_model import sim_pzd_reference_model
+    from pzdrig.control.reference_model import sim_pzd_reference_model
 
     path = tmp_path / "model.json"
     path.write_text(json.dumps(_export_document(sim_pzd_reference_model(0.003))))

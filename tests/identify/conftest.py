@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import pytest
 from id_synth import SCALES
-
-from identify.models import DamperModel
+from pzdrig.identify.models import DamperModel
 
 
 @pytest.fixture

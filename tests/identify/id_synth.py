@@ -9,9 +9,8 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from pzdrig.identify.models import DamperModel, Scales
 from scipy import signal
-
-from identify.models import DamperModel, Scales
 
 SCALES = Scales(force_n=1000.0, velocity_m_s=0.1, displacement_m=0.02)
 

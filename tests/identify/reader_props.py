@@ -25,10 +25,9 @@ import numpy as np
 import pandas as pd
 from hypothesis import HealthCheck, settings
 from hypothesis import strategies as st
-
-from identify.dataset import Dataset
-from identify.errors import DataError
-from identify.quality import MIN_SAMPLES
+from pzdrig.identify.dataset import Dataset
+from pzdrig.identify.errors import DataError
+from pzdrig.identify.quality import MIN_SAMPLES
 
 REPO = Path(__file__).resolve().parents[2]
 MR_DAMPER_DIR = REPO.parent / "shared" / "datasets" / "utfsm-mr-damper"

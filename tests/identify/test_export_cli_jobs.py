@@ -11,11 +11,11 @@ import numpy as np
 import pandas as pd
 import pytest
 from id_synth import synthetic_tests, write_manifest, write_run
+from pzdrig.identify import kernels
+from pzdrig.identify.errors import ModelFileError
+from pzdrig.identify.export import SCHEMA, load_controller_model, write_export
+from pzdrig.identify.jobs import run_identification
 
-from identify import kernels
-from identify.errors import ModelFileError
-from identify.export import SCHEMA, load_controller_model, write_export
-from identify.jobs import run_identification
 from pzdrig.numba_cache import cached_njit
 
 CONDITIONS = [(u, amp, freq) for u in (0.0, 0.5, 1.0) for amp, freq in ((0.01, 1.0), (0.005, 3.0))]

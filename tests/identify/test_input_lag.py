@@ -8,9 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from id_synth import SCALES, force_noise, sine, synthetic_tests, write_run
-
-from identify.jobs import run_identification
-from identify.models import DamperModel
+from pzdrig.identify.jobs import run_identification
+from pzdrig.identify.models import DamperModel
 
 TRUE_LAG_S = 0.02
 RATE_HZ = 400.0
@@ -116,8 +115,8 @@ def test_lag_from_an_external_file_with_an_input_column(tmp_path: Path) -> None:
 def test_lag_from_a_run_reads_the_commanded_voltage_not_the_polled_one(tmp_path: Path) -> None:
     """A pzdrig run whose step switched the voltage during the motion: run.json's voltage_commands give
     the input; the per-sample voltage_v (the amplifier poll, here every 50 ms) would not time it."""
-    from identify.dataset import load_run
-    from identify.errors import DataError
+    from pzdrig.identify.dataset import load_run
+    from pzdrig.identify.errors import DataError
 
     model = _model()
     tests = synthetic_tests(model, [(u, 0.01, f) for u in (0.0, 1.0) for f in (0.5, 1.5)], seed=11, cycles=4.0)

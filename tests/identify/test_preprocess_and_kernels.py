@@ -5,13 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from id_synth import SCALES, sine
-
-from identify import kernels
-from identify.dataset import TestRecord
-from identify.metrics import metrics_for_test
-from identify.models import DamperModel
-from identify.preprocess import prepare
-from identify.summary import summarise_test
+from pzdrig.identify import kernels
+from pzdrig.identify.dataset import TestRecord
+from pzdrig.identify.metrics import metrics_for_test
+from pzdrig.identify.models import DamperModel
+from pzdrig.identify.preprocess import prepare
+from pzdrig.identify.summary import summarise_test
 
 
 def _record(t, x, v, f, u=1.0, freq=None, name="synthetic"):

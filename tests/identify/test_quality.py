@@ -6,9 +6,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from identify.dataset import TestRecord, load_manifest, load_sources
-from identify.quality import CLIP_RUN, check_raw_record, clipped_extreme, quantisation_step, true_runs
+from pzdrig.identify.dataset import TestRecord, load_manifest, load_sources
+from pzdrig.identify.quality import CLIP_RUN, check_raw_record, clipped_extreme, quantisation_step, true_runs
 
 SIM_RUN = Path(__file__).resolve().parents[2] / "sample_logs" / "characterisation-sim"
 RATE_HZ = 1000.0

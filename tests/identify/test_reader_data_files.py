@@ -12,6 +12,9 @@ import pandas as pd
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
+from pzdrig.identify.dataset import load_manifest, load_sources
+from pzdrig.identify.errors import DataError
+from pzdrig.identify.quality import MIN_SAMPLES
 from reader_props import (
     BYTE_OPS,
     KINDS,
@@ -28,10 +31,6 @@ from reader_props import (
     write_data,
     write_text_table,
 )
-
-from identify.dataset import load_manifest, load_sources
-from identify.errors import DataError
-from identify.quality import MIN_SAMPLES
 
 BAD_CELLS = ["abc", "--", "0x1F", "1e", "true", "1.2.3", "N/A?"]
 HUGE = [1e308, -1e308, 1.7976931348623157e308, 1e300]

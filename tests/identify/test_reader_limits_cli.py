@@ -12,6 +12,8 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 from id_synth import write_run
+from pzdrig.identify import tables
+from pzdrig.identify.dataset import load_manifest, load_run, load_sources
 from reader_props import (
     ROLES,
     Record,
@@ -21,9 +23,6 @@ from reader_props import (
     toml_text,
     write_data,
 )
-
-from identify import tables
-from identify.dataset import load_manifest, load_run, load_sources
 
 # --- huge files: refused on their size, never loaded ----------------------------------------------------------
 

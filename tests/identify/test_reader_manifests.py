@@ -11,6 +11,9 @@ import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
+from pzdrig.identify.dataset import load_manifest, load_sources
+from pzdrig.identify.errors import DataError
+from pzdrig.identify.units import DIMENSIONS, parse_unit
 from reader_props import (
     BYTE_OPS,
     KINDS,
@@ -27,10 +30,6 @@ from reader_props import (
     toml_text,
     write_data,
 )
-
-from identify.dataset import load_manifest, load_sources
-from identify.errors import DataError
-from identify.units import DIMENSIONS, parse_unit
 
 WRONG_UNITS = {"time": ["m", "N", "Hz", "mm/s"], "displacement": ["s", "N", "mm/s", "m^2"],
                "velocity": ["m", "s", "m/s^2", "N*s/m"], "force": ["kg", "N*m", "Pa", "V"]}

@@ -17,6 +17,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 from id_synth import write_run
+from pzdrig.identify.dataset import load_run, load_sources
+from pzdrig.identify.errors import DataError
 from reader_props import (
     BYTE_OPS,
     SIM_RUN,
@@ -27,9 +29,6 @@ from reader_props import (
     reader_settings,
     records,
 )
-
-from identify.dataset import load_run, load_sources
-from identify.errors import DataError
 
 # --- pzdrig run directories -----------------------------------------------------------------------------------
 

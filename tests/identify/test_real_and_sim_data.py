@@ -9,8 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from identify.jobs import run_identification
+from pzdrig.identify.jobs import run_identification
 
 REPO = Path(__file__).resolve().parents[2]
 SIM_RUN = REPO / "sample_logs" / "characterisation-sim"
@@ -56,7 +55,7 @@ def test_spencer_scaled_beats_spencer_on_held_out_frequency(mr_damper_manifest):
 def test_sim_rig_c_eq_within_5_percent_of_truth():
     if not (SIM_RUN / "run.json").is_file():
         pytest.skip(f"no simulated-rig run at {SIM_RUN}")
-    damper = pytest.importorskip("rig.sim.damper", reason="rig.sim.damper (simulator truth) not available")
+    damper = pytest.importorskip("pzdrig.rig.sim.damper", reason="rig.sim.damper (simulator truth) not available")
     result = run_identification([SIM_RUN], "viscous", None, seed=0, make_plots=False)
     errors = []
     for row, rec in zip(result.controller_export["c_eq_table"], result.tests, strict=True):
@@ -79,11 +78,11 @@ def test_sim_rig_input_lag_matches_the_simulator_truth():
     implies for the same model: its 95 % interval holds it."""
     if not ((SIM_RUN / "run.json").is_file() and (LAG_RUN / "run.json").is_file()):
         pytest.skip(f"no simulated-rig runs at {SIM_RUN} and {LAG_RUN}")
-    response = pytest.importorskip("rig.sim.response", reason="rig.sim (simulator truth) not available")
+    response = pytest.importorskip("pzdrig.rig.sim.response", reason="rig.sim (simulator truth) not available")
     import json
 
-    from identify.dataset import load_run
-    from identify.input_lag import lag_implied_by
+    from pzdrig.identify.dataset import load_run
+    from pzdrig.identify.input_lag import lag_implied_by
 
     result = run_identification([SIM_RUN, LAG_RUN], "spencer", None, seed=0, make_plots=False)
     lag = result.fit.input_lag

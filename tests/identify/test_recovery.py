@@ -16,14 +16,13 @@ from functools import cache
 import numpy as np
 import pytest
 from id_synth import SCALES, force_noise, synthetic_tests
+from pzdrig.identify import uncertainty
+from pzdrig.identify.dataset import TestRecord
+from pzdrig.identify.fitting import FitResult, fit
+from pzdrig.identify.models import DamperModel
+from pzdrig.identify.preprocess import prepare
+from pzdrig.identify.problem import dvalue_dunit, to_unit
 from scipy import stats
-
-from identify import uncertainty
-from identify.dataset import TestRecord
-from identify.fitting import FitResult, fit
-from identify.models import DamperModel
-from identify.preprocess import prepare
-from identify.problem import dvalue_dunit, to_unit
 
 TRUE = {
     "viscous": ({"c": "linear"}, {"c[u=0]": 2000.0, "c[u=1]": 10000.0, "f0": 5.0}),

@@ -7,10 +7,9 @@ import re
 import numpy as np
 import pytest
 from id_synth import synthetic_tests, write_manifest, write_run
-
-from identify.dataset import load_manifest, load_run, load_sources
-from identify.errors import DataError
-from identify.units import UnitError, to_si_factor
+from pzdrig.identify.dataset import load_manifest, load_run, load_sources
+from pzdrig.identify.errors import DataError
+from pzdrig.identify.units import UnitError, to_si_factor
 
 
 @pytest.mark.parametrize("unit, factor", [("mm", 1e-3), ("mm/s", 1e-3), ("m/s", 1.0), ("N", 1.0), ("kN", 1e3),
@@ -101,7 +100,7 @@ def test_constant_signal_named(tmp_path, two_tests):
 
 
 def test_too_few_cycles_named(tmp_path, viscous_linear_model):
-    from identify.jobs import prepare_dataset
+    from pzdrig.identify.jobs import prepare_dataset
 
     short = synthetic_tests(viscous_linear_model, [(1.0, 0.01, 1.0)], cycles=1.6)
     data = load_manifest(write_manifest(tmp_path, short))

@@ -4,12 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 from id_synth import SCALES, synthetic_tests
-
-from identify.dataset import TestRecord
-from identify.models import DamperModel
-from identify.preprocess import prepare
-from identify.quality import check_raw_record
-from identify.validation import compare_models, cross_validate, default_holdout, split
+from pzdrig.identify.dataset import TestRecord
+from pzdrig.identify.models import DamperModel
+from pzdrig.identify.preprocess import prepare
+from pzdrig.identify.quality import check_raw_record
+from pzdrig.identify.validation import compare_models, cross_validate, default_holdout, split
 
 CONDITIONS = [(u, amp, freq) for u in (0.0, 1.0) for amp, freq in ((0.01, 1.0), (0.01, 2.0), (0.005, 3.0))]
 
@@ -55,7 +54,7 @@ def test_gap_and_clipping_warnings():
 
 
 def test_fit_is_deterministic_for_a_seed():
-    from identify.fitting import fit
+    from pzdrig.identify.fitting import fit
 
     tests = _bingham_tests()
     a = fit("tanh", tests, seed=11, de_maxiter=8)
@@ -66,7 +65,7 @@ def test_fit_is_deterministic_for_a_seed():
 
 def test_negative_fitted_stiffness_is_flagged():
     """tanh keeps a signed stiffness k; a negative fitted one is warned about in the report (and export)."""
-    from identify.fitting import fit
+    from pzdrig.identify.fitting import fit
 
     model = DamperModel.create("tanh", SCALES, [1.0], dependence={})
     model.values = {"c": 800.0, "k": -3000.0, "alpha": 400.0, "beta": 80.0, "delta": 0.0, "f0": 0.0}

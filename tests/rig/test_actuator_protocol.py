@@ -11,10 +11,9 @@ import threading
 
 import can
 import pytest
+from pzdrig.rig.drivers.actuator import HydraulicActuator, StatusFrame
+from pzdrig.rig.link.can_link import CanLink
 from rig_helpers import recv_id
-
-from rig.drivers.actuator import HydraulicActuator, StatusFrame
-from rig.link.can_link import CanLink
 
 # (method, args, expected id, expected data hex)
 COMMANDS = [

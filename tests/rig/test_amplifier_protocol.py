@@ -7,10 +7,9 @@ through ``serial.serial_for_url`` like any real port.
 from __future__ import annotations
 
 import pytest
-
-from rig.drivers.amplifier import AmplifierStatus, PiezoAmplifier
-from rig.link.serial_link import SerialLink, SerialLinkLost
-from rig.protocol.amplifier_lines import AmplifierCommandError
+from pzdrig.rig.drivers.amplifier import AmplifierStatus, PiezoAmplifier
+from pzdrig.rig.link.serial_link import SerialLink, SerialLinkLost
+from pzdrig.rig.protocol.amplifier_lines import AmplifierCommandError
 
 # (call, [(bytes the driver must send, reply bytes)], expected return value)
 PROTOCOL = [

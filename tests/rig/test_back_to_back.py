@@ -11,11 +11,10 @@ import time
 
 import numpy as np
 import pytest
+from pzdrig.rig.config import RigLimits
+from pzdrig.rig.rig import Rig
 
-from rig.config import RigLimits
-from rig.rig import Rig
-
-sim_module = pytest.importorskip("rig.sim.simulated_rig", reason="rig.sim not available")
+sim_module = pytest.importorskip("pzdrig.rig.sim.simulated_rig", reason="rig.sim not available")
 
 SAMPLE_RATE_HZ = 2000
 # The sim shares this process (and a loaded 2-core machine): tolerate scheduling stalls up to 0.5 s

@@ -8,11 +8,10 @@ import time
 
 import can
 import pytest
+from pzdrig.rig.drivers.heartbeat import ThreadHeartbeat
+from pzdrig.rig.link.can_link import CanLink
+from pzdrig.rig.link.errors import LinkError
 from rig_helpers import recv_id
-
-from rig.drivers.heartbeat import ThreadHeartbeat
-from rig.link.can_link import CanLink
-from rig.link.errors import LinkError
 
 
 class FaultRecorder:

@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from rig.protocol.codec import ByteAlignedDecoder, SampleDecoder
-from rig.protocol.dbc import load_database
+from pzdrig.rig.protocol.codec import ByteAlignedDecoder, SampleDecoder
+from pzdrig.rig.protocol.dbc import load_database
 
 
 def test_sample_decoder_matches_cantools_on_random_and_extreme_frames():

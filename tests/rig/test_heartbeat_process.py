@@ -15,11 +15,10 @@ from pathlib import Path
 
 import can
 import pytest
+from pzdrig.rig.config import CanConfig, RigConfig, RigLimits
+from pzdrig.rig.drivers.heartbeat import HEARTBEAT_DEAD, HeartbeatProcess, wants_process
+from pzdrig.rig.rig import Rig
 from test_standalone_host import standalone, wait_until  # noqa: F401 - the fixture
-
-from rig.config import CanConfig, RigConfig, RigLimits
-from rig.drivers.heartbeat import HEARTBEAT_DEAD, HeartbeatProcess, wants_process
-from rig.rig import Rig
 
 HEARTBEAT_ID = 0x100
 ROOT = Path(__file__).resolve().parents[2]
@@ -117,7 +116,7 @@ def test_host_process_killed_stops_the_heartbeat_process(standalone, tmp_path): 
     script.write_text(textwrap.dedent(f"""
         import sys, time
         sys.path.insert(0, {str(ROOT)!r})
-        from rig.drivers.heartbeat import HeartbeatProcess
+        from pzdrig.rig.drivers.heartbeat import HeartbeatProcess
         heartbeat = HeartbeatProcess({bus_kwargs(info)!r}, host_timeout_s=5.0)
         heartbeat.start()
         print(heartbeat.pid, flush=True)
@@ -206,8 +205,7 @@ def test_sim_socketcand_streams_nothing_to_a_bcm_mode_client(standalone):  # noq
 
 def test_a_bcm_mode_client_costs_the_sim_no_frame_copies():
     from can.interfaces import virtual
-
-    from rig.sim.socketcand_server import SocketcandServer
+    from pzdrig.rig.sim.socketcand_server import SocketcandServer
 
     channel = f"pzdrig-test-bcm-{os.getpid()}"
     node = can.Bus(interface="virtual", channel=channel)  # the firmware's side of the bus

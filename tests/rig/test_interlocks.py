@@ -3,9 +3,8 @@
 from __future__ import annotations
 
 import pytest
-
-from rig.config import RigLimits
-from rig.interlocks import Interlocks, Reaction
+from pzdrig.rig.config import RigLimits
+from pzdrig.rig.interlocks import Interlocks, Reaction
 
 
 class Clock:

@@ -12,10 +12,9 @@ from pathlib import Path
 import can
 import cantools
 import pytest
-
-from rig.protocol import enums
-from rig.protocol.dbc import DBC_PATH
-from rig.records import FaultCode
+from pzdrig.rig.protocol import enums
+from pzdrig.rig.protocol.dbc import DBC_PATH
+from pzdrig.rig.records import FaultCode
 
 ROOT = Path(__file__).resolve().parents[2]
 PACKAGES = ("rig", "service", "identify", "control", "pzdrig")
@@ -90,8 +89,8 @@ def test_decoded_status_and_fault_frames_carry_the_dbc_labels(channel: str, peer
     reaches the driver's handlers as the DBC label."""
     import queue
 
-    from rig.drivers.actuator import HydraulicActuator
-    from rig.link.can_link import CanLink
+    from pzdrig.rig.drivers.actuator import HydraulicActuator
+    from pzdrig.rig.link.can_link import CanLink
 
     database = cantools.database.load_file(str(DBC_PATH))
     link = CanLink({"interface": "virtual", "channel": channel})

@@ -12,10 +12,9 @@ import time
 
 import can
 import pytest
+from pzdrig.rig.config import CanConfig, RigConfig, RigLimits
+from pzdrig.rig.rig import Rig, RigError, RigFaulted
 from rig_helpers import AmplifierResponder, StatusBeacon, recv_id
-
-from rig.config import CanConfig, RigConfig, RigLimits
-from rig.rig import Rig, RigError, RigFaulted
 
 
 def sample_frame(counter: int, displacement_mm: float = 0.0, velocity_mm_s: float = 0.0, force_n: int = 0) -> can.Message:

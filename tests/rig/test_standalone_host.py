@@ -11,12 +11,11 @@ import time
 
 import numpy as np
 import pytest
+from pzdrig.rig.config import CanConfig, RigConfig, RigLimits
+from pzdrig.rig.rig import Rig
+from pzdrig.rig.sim.launcher import SimRigProcess
 
-from rig.config import CanConfig, RigConfig, RigLimits
-from rig.rig import Rig
-from rig.sim.launcher import SimRigProcess
-
-pytest.importorskip("rig.sim.standalone", reason="rig.sim standalone not available")
+pytest.importorskip("pzdrig.rig.sim.standalone", reason="rig.sim standalone not available")
 
 
 class Control:

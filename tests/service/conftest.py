@@ -69,10 +69,9 @@ class Api:
 @pytest.fixture(scope="session")
 def sim_api(tmp_path_factory: pytest.TempPathFactory):
     from fastapi.testclient import TestClient
-
-    from service.api.app import create_app
-    from service.runtime import Service
-    from service.settings import Settings
+    from pzdrig.service.api.app import create_app
+    from pzdrig.service.runtime import Service
+    from pzdrig.service.settings import Settings
 
     data_dir: Path = tmp_path_factory.mktemp("service-data")
     # the role matrix presents hundreds of bad tokens from one client: the sign-in limit is tested on its own

@@ -19,13 +19,12 @@ from pathlib import Path
 
 import pyarrow as pa
 import pyarrow.parquet as pq
-
-from rig.config import RigLimits
-from rig.records import Fault, RigStatus, Sample
-from service.engine.engine import RunEngine
-from service.engine.live import LiveHub
-from service.sequences import Sequence
-from service.storage.db import Database
+from pzdrig.rig.config import RigLimits
+from pzdrig.rig.records import Fault, RigStatus, Sample
+from pzdrig.service.engine.engine import RunEngine
+from pzdrig.service.engine.live import LiveHub
+from pzdrig.service.sequences import Sequence
+from pzdrig.service.storage.db import Database
 
 WALL0_S = 1.7e9          # the fake wall clock = WALL0_S + the fake monotonic clock
 MIN_ADVANCE_S = 1e-6     # a wait or sleep of 0 s still lets time go on, as a real clock does

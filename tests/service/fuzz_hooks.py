@@ -27,8 +27,7 @@ from typing import Any
 
 import httpx
 import schemathesis
-
-from service.api.params import (
+from pzdrig.service.api.params import (
     DAMPER_ID_PATTERN,
     JOB_ID_PATTERN,
     PLOT_NAME_PATTERN,

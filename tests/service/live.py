@@ -12,8 +12,7 @@ import time
 from pathlib import Path
 
 import httpx
-
-from rig.sim import launcher
+from pzdrig.rig.sim import launcher
 
 PZDRIG = [sys.executable, "-m", "pzdrig.cli"]
 

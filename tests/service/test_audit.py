@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import time
 
-from service.api.audit import REDACTED, request_record
+from pzdrig.service.api.audit import REDACTED, request_record
 
 
 def entries(api, **params) -> list[dict]:

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from rig.records import Sample
-from service.engine.capture import Capture
-from service.storage.segments import SegmentWriter, read_samples
+from pzdrig.rig.records import Sample
+from pzdrig.service.engine.capture import Capture
+from pzdrig.service.storage.segments import SegmentWriter, read_samples
 
 
 def feed(capture: Capture, counters: list[int], t0: float = 100.0) -> None:

@@ -62,10 +62,9 @@ def unwrapped(counters: np.ndarray) -> np.ndarray:
 
 def test_disk_full_mid_capture_fails_the_run_safely_and_keeps_what_was_flushed(tmp_path: Path) -> None:
     from fastapi.testclient import TestClient
-
-    from service.api.app import create_app
-    from service.runtime import Service
-    from service.settings import Settings
+    from pzdrig.service.api.app import create_app
+    from pzdrig.service.runtime import Service
+    from pzdrig.service.settings import Settings
 
     data_dir = tmp_path / "data"  # the DB stays on a disk with space; only runs/ fills up
     with small_tmpfs(data_dir / "runs", SMALL_FS_SIZE) as runs_dir:
@@ -150,10 +149,9 @@ def test_database_on_the_full_disk_too_the_run_still_goes_safe_and_the_failure_i
     """The whole data dir (SQLite included) on the small filesystem: the DB cannot record the failure,
     but the rig is put safe and the failure is in the service log."""
     from fastapi.testclient import TestClient
-
-    from service.api.app import create_app
-    from service.runtime import Service
-    from service.settings import Settings
+    from pzdrig.service.api.app import create_app
+    from pzdrig.service.runtime import Service
+    from pzdrig.service.settings import Settings
 
     with small_tmpfs(tmp_path / "data", SMALL_FS_SIZE) as data_dir:
         service = Service.build(Settings(data_dir=data_dir, sim=True, flush_period_s=0.25))

@@ -16,8 +16,8 @@ import httpx
 import numpy as np
 import pandas as pd
 import pytest
+from pzdrig.service.storage.segments import read_samples
 
-from service.storage.segments import read_samples
 from tests.service.conftest import TERMINAL
 from tests.service.fuzz import EXCLUDED, Tally, make_fixtures, run_schemathesis, settle
 from tests.service.live import ServeProcess, SimRigProcess, add_user
@@ -266,7 +266,7 @@ def test_quick_start_serve_sim_on_fresh_data_dir(tmp_path: Path) -> None:
         rest = process.communicate(timeout=30)[0]
     assert process.returncode == 0, rest
     assert "stopped; rig safe" in rest
-    from service.storage.db import Database
+    from pzdrig.service.storage.db import Database
 
     row = Database(data_dir / "pzdrig.sqlite3").get_run(run["id"])
     assert row["state"] == "aborted" and row["reason"] == "service shutdown"

@@ -13,10 +13,9 @@ import httpx
 import pytest
 from fastapi import Depends, FastAPI
 from fastapi.testclient import TestClient
-
-from service.api.app import API_PREFIX, create_app
-from service.runtime import Service
-from service.settings import Settings
+from pzdrig.service.api.app import API_PREFIX, create_app
+from pzdrig.service.runtime import Service
+from pzdrig.service.settings import Settings
 
 SECRET = "/srv/secret/path/in/the/message"
 
@@ -70,7 +69,7 @@ def assert_problem(response: httpx.Response, caplog: pytest.LogCaptureFixture, e
 ])
 def test_unexpected_exception_is_a_logged_problem_document(app: FastAPI, caplog: pytest.LogCaptureFixture,
                                                            method: str, path: str, exception: str) -> None:
-    caplog.set_level(logging.ERROR, logger="service.api.errors")
+    caplog.set_level(logging.ERROR, logger="pzdrig.service.api.errors")
     with TestClient(app) as client:  # raise_server_exceptions: an exception escaping the app fails here
         response = client.request(method, API_PREFIX + path)
     assert_problem(response, caplog, exception)
@@ -85,7 +84,7 @@ def test_the_audit_log_records_the_failed_call(app: FastAPI) -> None:
 
 def test_an_outer_middleware_failing_is_still_a_problem_document(app: FastAPI,
                                                                  caplog: pytest.LogCaptureFixture) -> None:
-    caplog.set_level(logging.ERROR, logger="service.api.errors")
+    caplog.set_level(logging.ERROR, logger="pzdrig.service.api.errors")
 
     @app.middleware("http")
     async def broken(request, call_next):  # outside every other middleware, as a later one would be
@@ -101,7 +100,7 @@ def test_an_outer_middleware_failing_is_still_a_problem_document(app: FastAPI,
 def test_problem_document_over_real_uvicorn(app: FastAPI, caplog: pytest.LogCaptureFixture) -> None:
     import uvicorn
 
-    caplog.set_level(logging.ERROR, logger="service.api.errors")
+    caplog.set_level(logging.ERROR, logger="pzdrig.service.api.errors")
     server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=0, log_level="warning", lifespan="off"))
     thread = threading.Thread(target=server.run, daemon=True)
     thread.start()

@@ -6,8 +6,7 @@ import threading
 import time
 
 import can
-
-from service.engine.can_log import FrameTap
+from pzdrig.service.engine.can_log import FrameTap
 
 
 class Collect(can.Listener):

@@ -80,7 +80,7 @@ def refused(api, sources: list[str], index: int = 0) -> str:
 
 
 def test_absolute_and_escaping_sources_are_refused(api, folders) -> None:
-    pytest.importorskip("identify.jobs")
+    pytest.importorskip("pzdrig.identify.jobs")
     import_dir, outside = folders
     assert "absolute paths are not accepted" in refused(api, ["/etc/passwd"])
     assert "a run id, a path relative to the import folder" in refused(api, ["/etc/passwd"])
@@ -98,7 +98,7 @@ def test_absolute_and_escaping_sources_are_refused(api, folders) -> None:
 
 
 def test_symbolic_links_out_of_the_import_folder_are_refused(api, folders) -> None:
-    pytest.importorskip("identify.jobs")
+    pytest.importorskip("pzdrig.identify.jobs")
     import_dir, outside = folders
     (import_dir / "linked-dir").unlink(missing_ok=True)
     (import_dir / "linked-dir").symlink_to(outside, target_is_directory=True)
@@ -133,7 +133,7 @@ def test_symbolic_links_out_of_the_import_folder_are_refused(api, folders) -> No
 
 
 def test_a_manifest_in_the_import_folder_is_identified(api, folders) -> None:
-    pytest.importorskip("identify.jobs")
+    pytest.importorskip("pzdrig.identify.jobs")
     import_dir, _ = folders
     manifest, files = viscous_files()
     dataset = import_dir / "viscous-set"
@@ -163,7 +163,7 @@ def upload(api, manifest: str, files: dict[str, bytes], **form):
 
 
 def test_uploaded_files_are_identified_and_stored_in_the_job_folder(api) -> None:
-    pytest.importorskip("identify.jobs")
+    pytest.importorskip("pzdrig.identify.jobs")
     manifest, files = viscous_files()
     response = upload(api, manifest, files, model="viscous", damper_id="pzd-upload", seed="0")
     view = finished(api, response)
@@ -181,7 +181,7 @@ def test_uploaded_files_are_identified_and_stored_in_the_job_folder(api) -> None
 
 
 def test_bad_uploads_are_refused_and_leave_nothing_behind(api) -> None:
-    pytest.importorskip("identify.jobs")
+    pytest.importorskip("pzdrig.identify.jobs")
     manifest, files = viscous_files(levels=(0.0,))
     before = sorted((api.service.data_dir / "identifications").glob("*"))
     for name in ("../evil.txt", "sub/u0.txt", ".hidden", "manifest.toml", "a\x00b"):
@@ -208,9 +208,9 @@ def test_bad_uploads_are_refused_and_leave_nothing_behind(api) -> None:
 
 
 def test_a_run_id_is_read_from_the_runs_folder_and_a_linked_run_is_not(api, folders) -> None:
-    pytest.importorskip("identify.jobs")
+    pytest.importorskip("pzdrig.identify.jobs")
     if not (SAMPLE_RUN / "run.json").is_file():
-        pytest.skip(f"{SAMPLE_RUN} absent (python -m service.tools.record_sample_logs)")
+        pytest.skip(f"{SAMPLE_RUN} absent (python -m pzdrig.service.tools.record_sample_logs)")
     _, outside = folders
     runs = api.service.settings.runs_dir
     run_id = "20000101T000000-a1b2c3"

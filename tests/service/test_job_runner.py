@@ -16,10 +16,10 @@ import pytest
 from tests.service.conftest import ROLES, Api
 from tests.service.live import ServeProcess, add_user
 
-pytest.importorskip("identify.jobs")
+pytest.importorskip("pzdrig.identify.jobs")
 SAMPLE_RUN = Path(__file__).resolve().parents[2] / "sample_logs" / "characterisation-sim"
 if not (SAMPLE_RUN / "run.json").is_file():
-    pytest.skip(f"{SAMPLE_RUN} absent (python -m service.tools.record_sample_logs)", allow_module_level=True)
+    pytest.skip(f"{SAMPLE_RUN} absent (python -m pzdrig.service.tools.record_sample_logs)", allow_module_level=True)
 FINAL = {"completed", "failed", "cancelled"}
 QUEUE_LIMIT = 2
 
@@ -27,10 +27,9 @@ QUEUE_LIMIT = 2
 def service_api(data_dir: Path, **settings):
     """(TestClient context, Service) of a real service on the in-process sim over ``data_dir``."""
     from fastapi.testclient import TestClient
-
-    from service.api.app import create_app
-    from service.runtime import Service
-    from service.settings import Settings
+    from pzdrig.service.api.app import create_app
+    from pzdrig.service.runtime import Service
+    from pzdrig.service.settings import Settings
 
     service = Service.build(Settings(data_dir=data_dir, sim=True, flush_period_s=0.25,
                                      auth_failure_limit=1_000_000, **settings))
@@ -185,7 +184,7 @@ def test_a_stop_fails_the_running_and_the_queued_job(tmp_path: Path) -> None:
         api = Api(client, tokens, service)
         ids = [submit(api, source), submit(api, source)]
         assert wait_job(api, ids[0], {"running", *FINAL})["state"] == "running"
-    from service.storage.db import Database
+    from pzdrig.service.storage.db import Database
 
     db = Database(tmp_path / "pzdrig.sqlite3")
     try:

@@ -40,9 +40,9 @@ def _completed_job(api, body: dict) -> tuple[str, dict]:
 
 
 def test_identification_job_export_and_validation(api) -> None:
-    pytest.importorskip("identify.jobs")
+    pytest.importorskip("pzdrig.identify.jobs")
     if not (SAMPLE_RUN / "run.json").is_file():
-        pytest.skip(f"{SAMPLE_RUN} absent (python -m service.tools.record_sample_logs)")
+        pytest.skip(f"{SAMPLE_RUN} absent (python -m pzdrig.service.tools.record_sample_logs)")
     body = {"sources": [imported(api, SAMPLE_RUN)], "model": "viscous", "damper_id": "pzd-sim-jobs", "seed": 0}
     assert api.post("/identifications", role="operator", json=body).status_code == 403
     job_id, view = _completed_job(api, body)
@@ -71,7 +71,7 @@ def test_identification_job_export_and_validation(api) -> None:
                and a["user_name"] == "user-engineer" and job_id in a["detail"] for a in audit)
     assert any(a["path"] == f"/api/v1/identifications/{job_id}/accept" and a["status"] == 403 for a in audit)
     assert api.get("/dampers/unknown-damper/controller-params").status_code == 404
-    pytest.importorskip("control.validation")
+    pytest.importorskip("pzdrig.control.validation")
     report = api.post("/validations", role="engineer", json={"identification_id": job_id, "scenario": "seed-fig6"})
     assert report.status_code == 200, report.text
     assert report.json()["exposure_passive_h"] > 0
@@ -90,9 +90,9 @@ LAG_RUN = SAMPLE_RUN.parent / "input-lag-sim"
 def test_identification_job_identifies_the_input_lag_from_a_switching_run(api) -> None:
     """An engineer identifies from two runs over the API: the characterisation (levels) and a run whose
     steps switch the voltage during the motion; the export carries the identified input lag."""
-    pytest.importorskip("identify.jobs")
+    pytest.importorskip("pzdrig.identify.jobs")
     if not ((SAMPLE_RUN / "run.json").is_file() and (LAG_RUN / "run.json").is_file()):
-        pytest.skip(f"{SAMPLE_RUN} or {LAG_RUN} absent (python -m service.tools.record_sample_logs)")
+        pytest.skip(f"{SAMPLE_RUN} or {LAG_RUN} absent (python -m pzdrig.service.tools.record_sample_logs)")
     body = {"sources": [imported(api, SAMPLE_RUN), imported(api, LAG_RUN)], "model": "viscous",
             "damper_id": "pzd-sim-lag", "seed": 0}
     _job_id, view = _completed_job(api, body)
@@ -105,7 +105,7 @@ def test_identification_job_identifies_the_input_lag_from_a_switching_run(api) -
 
 
 def test_identification_bad_source_fails_with_reason(api) -> None:
-    pytest.importorskip("identify.jobs")
+    pytest.importorskip("pzdrig.identify.jobs")
     refused = api.post("/identifications", role="engineer", json={"sources": ["no-such-run"], "model": "viscous"})
     assert refused.status_code == 422 and refused.json()["detail"][0]["field"] == "sources[0]"
     assert "neither a run id" in refused.json()["detail"][0]["message"]
@@ -120,7 +120,7 @@ def test_identification_bad_source_fails_with_reason(api) -> None:
 
 
 def test_accept_refuses_jobs_that_are_not_completed(api) -> None:
-    pytest.importorskip("identify.jobs")
+    pytest.importorskip("pzdrig.identify.jobs")
     response = api.post("/identifications", role="engineer",
                         json={"sources": [broken_manifest(api)], "model": "viscous", "damper_id": "pzd-accept-failed"})
     job_id = response.json()["id"]

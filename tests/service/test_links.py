@@ -5,11 +5,10 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-
-from service.api.app import create_app
-from service.api.links import add_links
-from service.runtime import Service
-from service.settings import Settings
+from pzdrig.service.api.app import create_app
+from pzdrig.service.api.links import add_links
+from pzdrig.service.runtime import Service
+from pzdrig.service.settings import Settings
 
 
 @pytest.fixture

@@ -6,9 +6,8 @@ from __future__ import annotations
 import re
 
 import pytest
-
-from service.api.params import JOB_ID_PATTERN, RUN_ID_PATTERN, SQLITE_INTEGER_MAX
-from service.runtime import new_run_id
+from pzdrig.service.api.params import JOB_ID_PATTERN, RUN_ID_PATTERN, SQLITE_INTEGER_MAX
+from pzdrig.service.runtime import new_run_id
 
 UNKNOWN_RUN = "20000101T000000-000000"
 UNKNOWN_JOB = "ident-20000101T000000-000000"

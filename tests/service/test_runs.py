@@ -273,9 +273,9 @@ def test_input_lag_template_switches_every_step(api) -> None:
 
 def test_service_stop_mid_run_aborts_and_leaves_rig_safe(tmp_path: Path) -> None:
     """Shutdown is an exit path too: the active run ends `aborted`, the sim rig is not left moving."""
-    from service.runtime import Service, new_run_id
-    from service.sequences import Sequence
-    from service.settings import Settings
+    from pzdrig.service.runtime import Service, new_run_id
+    from pzdrig.service.sequences import Sequence
+    from pzdrig.service.settings import Settings
 
     service = Service.build(Settings(data_dir=tmp_path, sim=True, flush_period_s=0.25))
     sim = service.sim

@@ -185,7 +185,7 @@ def test_cors_is_closed_by_default(api) -> None:
 def test_an_old_database_gets_the_token_and_audit_columns(tmp_path: Path) -> None:
     import sqlite3
 
-    from service.storage.db import Database, hash_token
+    from pzdrig.service.storage.db import Database, hash_token
 
     path = tmp_path / "pzdrig.sqlite3"
     old = sqlite3.connect(path)

@@ -95,8 +95,8 @@ class RawServer:
 
     def __init__(self, service) -> None:
         import uvicorn
+        from pzdrig.service.api.app import create_app
 
-        from service.api.app import create_app
         from tests.service.live import free_port
 
         self.port = free_port()

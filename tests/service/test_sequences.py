@@ -7,9 +7,8 @@ from pathlib import Path
 
 import pytest
 from pydantic import ValidationError
-
-from service.api.errors import limit_of
-from service.sequences import (
+from pzdrig.service.api.errors import limit_of
+from pzdrig.service.sequences import (
     CharacterisationTemplate,
     FrequencySweepTemplate,
     RigEnvelope,

@@ -3,8 +3,7 @@
 from __future__ import annotations
 
 import pytest
-
-from service.api.sign_in_limit import SignInLimiter
+from pzdrig.service.api.sign_in_limit import SignInLimiter
 
 
 class FakeClock:

@@ -5,8 +5,7 @@ from __future__ import annotations
 import itertools
 
 import pytest
-
-from service.engine.states import TERMINAL_STATES, InvalidTransition, RunState, RunStateMachine
+from pzdrig.service.engine.states import TERMINAL_STATES, InvalidTransition, RunState, RunStateMachine
 
 ALLOWED = {
     ("queued", "arming"), ("queued", "aborted"), ("queued", "interrupted"),

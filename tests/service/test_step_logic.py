@@ -14,10 +14,10 @@ from types import SimpleNamespace
 
 import pyarrow.parquet as pq
 import pytest
+from pzdrig.service.api.routes_runs import run_view
+from pzdrig.service.engine.states import InvalidTransition, RunRequest, RunState, check_request
+from pzdrig.service.sequences import Sequence
 
-from service.api.routes_runs import run_view
-from service.engine.states import InvalidTransition, RunRequest, RunState, check_request
-from service.sequences import Sequence
 from tests.service.fake_rig import SETTLE_S, Bench, FakeRig
 
 RATE_HZ = 100.0
@@ -288,8 +288,8 @@ def test_a_database_that_refuses_writes_fails_the_run_and_the_view_tells_the_tru
 
 
 def test_the_rig_facade_and_the_fake_offer_every_member_of_the_rig_port() -> None:
-    from rig.rig import Rig
-    from service.engine.ports import RigPort
+    from pzdrig.rig.rig import Rig
+    from pzdrig.service.engine.ports import RigPort
 
     members = [name for name in vars(RigPort) if not name.startswith("_")]
     assert {"start_sine", "safe_state", "wait_voltage_settled", "last_measured_voltage_v"} <= set(members)

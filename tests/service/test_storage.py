@@ -11,10 +11,9 @@ from pathlib import Path
 
 import pyarrow.parquet as pq
 import pytest
-
-from service.storage.db import Database, hash_token
-from service.storage.run_store import RunJsonWriter, mark_interrupted, read_run_json, read_run_samples
-from service.storage.segments import SAMPLE_COLUMNS, SegmentWriter, read_samples, segment_paths
+from pzdrig.service.storage.db import Database, hash_token
+from pzdrig.service.storage.run_store import RunJsonWriter, mark_interrupted, read_run_json, read_run_samples
+from pzdrig.service.storage.segments import SAMPLE_COLUMNS, SegmentWriter, read_samples, segment_paths
 
 
 def _row(i: int, step: int = 0) -> tuple:

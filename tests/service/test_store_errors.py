@@ -11,12 +11,12 @@ from pathlib import Path
 import can
 import numpy as np
 import pytest
+from pzdrig.service.engine.can_log import FrameTap
+from pzdrig.service.storage.can_log_file import open_can_log
+from pzdrig.service.storage.durable import StoreWriteError
+from pzdrig.service.storage.run_store import RUN_JSON, RunJsonWriter
+from pzdrig.service.storage.segments import SegmentWriter, read_samples
 
-from service.engine.can_log import FrameTap
-from service.storage.can_log_file import open_can_log
-from service.storage.durable import StoreWriteError
-from service.storage.run_store import RUN_JSON, RunJsonWriter
-from service.storage.segments import SegmentWriter, read_samples
 from tests.service.small_fs import grow_tmpfs, small_tmpfs
 
 

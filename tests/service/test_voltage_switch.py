@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from pzdrig.service.engine.voltage_switch import VoltageSchedule
 
-from service.engine.voltage_switch import VoltageSchedule
 from tests.service.conftest import TERMINAL, short_sequence
 
 RATE_HZ = 500.0
@@ -169,7 +169,7 @@ def test_estop_mid_switching_leaves_amplifier_at_0_v(api) -> None:
 
 # the sample-log recorder -------------------------------------------------------------------------------
 def test_record_sample_logs_records_a_switching_characterisation(tmp_path: Path) -> None:
-    from service.tools.record_sample_logs import characterisation, record
+    from pzdrig.service.tools.record_sample_logs import characterisation, record
 
     with pytest.raises(ValueError, match="--half-period-s"):
         characterisation("x", 2, 1, 0, 200.0, voltage_switch_v=150.0)

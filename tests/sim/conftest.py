@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import can
 import pytest
+from pzdrig.rig.sim import SimulatedRig
 from sim_helpers import HostBus
-
-from rig.sim import SimulatedRig
 
 
 @pytest.fixture

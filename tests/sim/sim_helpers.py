@@ -8,8 +8,7 @@ import time
 from dataclasses import dataclass
 
 import can
-
-from rig.protocol.dbc import load_database
+from pzdrig.rig.protocol.dbc import load_database
 
 
 @dataclass

@@ -7,10 +7,9 @@ import time
 import numpy as np
 import pytest
 import serial
-
-from rig.sim import SimulatedRig
-from rig.sim.amplifier_model import AmplifierParams
-from rig.sim.plant import PlantParams
+from pzdrig.rig.sim import SimulatedRig
+from pzdrig.rig.sim.amplifier_model import AmplifierParams
+from pzdrig.rig.sim.plant import PlantParams
 
 
 def query(port: serial.SerialBase, line: str) -> str:
@@ -76,7 +75,7 @@ def test_output_drops_to_zero_when_the_line_closes(sim):
 
 
 def test_unknown_instance_is_a_clear_error():
-    import rig.sim  # noqa: F401  (registers pzdsim://)
+    import pzdrig.rig.sim  # noqa: F401  (registers pzdsim://)
 
     with pytest.raises(serial.SerialException, match="no simulated amplifier named 'nobody'"):
         serial.serial_for_url("pzdsim://nobody")

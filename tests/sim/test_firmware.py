@@ -6,10 +6,9 @@ import time
 
 import numpy as np
 import pytest
+from pzdrig.rig.protocol.dbc import load_database
+from pzdrig.rig.sim.fastframe import FastFrameEncoder
 from sim_helpers import counters, of
-
-from rig.protocol.dbc import load_database
-from rig.sim.fastframe import FastFrameEncoder
 
 
 def test_fast_sample_encoder_matches_cantools():

@@ -7,10 +7,9 @@ import math
 
 import numpy as np
 import pytest
-
-from rig.sim.actuator import ActuatorParams
-from rig.sim.damper import DamperParams, equivalent_damping_true, steady_cycle
-from rig.sim.plant import SR_F, SR_T, SR_V, SR_X, Plant, PlantParams
+from pzdrig.rig.sim.actuator import ActuatorParams
+from pzdrig.rig.sim.damper import DamperParams, equivalent_damping_true, steady_cycle
+from pzdrig.rig.sim.plant import SR_F, SR_T, SR_V, SR_X, Plant, PlantParams
 
 AMPLITUDE_M = 0.022
 VOLTAGES_V = (-20.0, 10.0, 40.0, 70.0, 100.0, 125.0, 150.0)
@@ -73,7 +72,7 @@ def test_self_heating_balances_the_dissipated_energy():
     plant = _running_plant(150.0, AMPLITUDE_M, 1.0)
     t0 = plant.truth()["damper_temperature_c"]
     plant.advance_to(5.0)
-    from rig.sim.damper import DS_E
+    from pzdrig.rig.sim.damper import DS_E
 
     dissipated = plant.ds[DS_E]
     t1 = plant.truth()["damper_temperature_c"]
@@ -135,8 +134,8 @@ def test_amplifier_slew_rate_and_current_limit():
 )
 def test_measured_loops_of_the_running_rig_agree_with_the_truth(voltage_v, frequency_hz, amplitude_m):
     """Actuator-driven plant + sensors (noise, offset, quantisation) vs equivalent_damping_true at the mean oil temperature."""
-    from rig.sim.plant import SR_TEMP
-    from rig.sim.sensors import SensorModel
+    from pzdrig.rig.sim.plant import SR_TEMP
+    from pzdrig.rig.sim.sensors import SensorModel
 
     plant = _running_plant(voltage_v, amplitude_m, frequency_hz)
     plant.advance_to(2.0 / frequency_hz)
@@ -153,7 +152,7 @@ def test_measured_loops_of_the_running_rig_agree_with_the_truth(voltage_v, frequ
 
 
 def test_sensors_add_offset_noise_and_dbc_quantisation():
-    from rig.sim.sensors import SensorModel, SensorParams
+    from pzdrig.rig.sim.sensors import SensorModel, SensorParams
 
     p = SensorParams()
     n = 20_000

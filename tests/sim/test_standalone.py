@@ -16,9 +16,8 @@ import can
 import numpy as np
 import pytest
 import serial
+from pzdrig.rig.sim.launcher import SimRigProcess
 from sim_helpers import HostBus, counters, of
-
-from rig.sim.launcher import SimRigProcess
 
 logging.getLogger("can.interfaces.socketcand.socketcand").setLevel(logging.ERROR)
 
@@ -106,7 +105,7 @@ def test_5khz_stream_over_socketcand_and_control_channel_faults(client, control)
 FEEDER = textwrap.dedent(
     """
     import sys, time, can
-    from rig.protocol.dbc import load_database
+    from pzdrig.rig.protocol.dbc import load_database
     db = load_database()
     bus = can.Bus(interface="socketcand", host=sys.argv[1], port=int(sys.argv[2]), channel="can0")
     def send(name, **s):

@@ -47,6 +47,12 @@ def test_can_log_on_a_full_disk_reports_and_stays_readable_to_its_last_flush(tmp
         tap.attach(log, on_error=errors)
         sent = 0
         deadline = time.monotonic() + 30.0
+        for _ in range(50):  # a first commit before the disk fills (else the very first commit may be the one to fail)
+            tap.on_message_received(frame(sent))
+            sent += 1
+        while log.frames_committed == 0:
+            assert time.monotonic() < deadline, "no commit of the first frames"
+            time.sleep(0.005)
         while not errors.event.is_set():
             for _ in range(200):
                 tap.on_message_received(frame(sent))

@@ -136,3 +136,15 @@ class StatusBeacon:
     def close(self) -> None:
         self._stop.set()
         self._thread.join(1.0)
+
+
+def standalone_rig_config(info: dict, sample_rate_hz: float):
+    """The RigConfig that points pzdrig at a standalone ``pzdrig sim-rig`` (its start-up JSON line ``info``):
+    socketcand for CAN, the printed pty for the amplifier, stale checks at 0.5 s."""
+    from pzdrig.rig.config import CanConfig, RigConfig, RigLimits
+
+    cand = info["socketcand"]
+    return RigConfig(can=CanConfig(interface="socketcand", channel=cand["channel"],
+                                   extra={"host": cand["host"], "port": cand["port"], "tcp_tune": True}),
+                     amplifier_url=info["amplifier_pty"], sample_rate_hz=sample_rate_hz,
+                     limits=RigLimits(stale_sample_min_s=0.5, status_timeout_s=0.5))

@@ -15,9 +15,9 @@ from pathlib import Path
 
 import can
 import pytest
-from pzdrig.rig.config import CanConfig, RigConfig, RigLimits
 from pzdrig.rig.drivers.heartbeat import HEARTBEAT_DEAD, HeartbeatProcess, wants_process
 from pzdrig.rig.rig import Rig
+from rig_helpers import standalone_rig_config
 from test_standalone_host import standalone, wait_until  # noqa: F401 - the fixture
 
 HEARTBEAT_ID = 0x100
@@ -142,11 +142,7 @@ def test_host_process_killed_stops_the_heartbeat_process(standalone, tmp_path): 
 
 def test_killed_heartbeat_process_is_a_fault_and_the_rig_goes_safe(standalone):  # noqa: F811
     info, control = standalone
-    cand = info["socketcand"]
-    config = RigConfig(can=CanConfig(interface="socketcand", channel=cand["channel"],
-                                     extra={"host": cand["host"], "port": cand["port"], "tcp_tune": True}),
-                       amplifier_url=info["amplifier_pty"], sample_rate_hz=1000,
-                       limits=RigLimits(stale_sample_min_s=0.5, status_timeout_s=0.5))
+    config = standalone_rig_config(info, 1000)
     rig = Rig.from_config(config)
     rig.connect()
     try:

@@ -11,9 +11,9 @@ import time
 
 import numpy as np
 import pytest
-from pzdrig.rig.config import CanConfig, RigConfig, RigLimits
 from pzdrig.rig.rig import Rig
 from pzdrig.rig.sim.launcher import SimRigProcess
+from rig_helpers import standalone_rig_config
 
 pytest.importorskip("pzdrig.rig.sim.standalone", reason="rig.sim standalone not available")
 
@@ -72,11 +72,7 @@ def wait_until(predicate, timeout_s: float = 3.0, what: str = "condition") -> No
 
 def test_rig_over_socketcand_and_pty(standalone):
     info, control = standalone
-    cand = info["socketcand"]
-    config = RigConfig(can=CanConfig(interface="socketcand", channel=cand["channel"],
-                                     extra={"host": cand["host"], "port": cand["port"], "tcp_tune": True}),
-                       amplifier_url=info["amplifier_pty"], sample_rate_hz=2000,
-                       limits=RigLimits(stale_sample_min_s=0.5, status_timeout_s=0.5))
+    config = standalone_rig_config(info, 2000)
     rig = Rig.from_config(config)
     rig.connect()
     try:

@@ -12,8 +12,9 @@ import struct
 import cantools
 from pzdrig.rig.protocol.dbc import load_database
 
-WIRE_UNIT_TO_SI = {"": 1.0, "mm": 1e-3, "mm/s": 1e-3, "N": 1.0, "bar": 1e5, "degC": 1.0, "Hz": 1.0}
-"""Factor from a DBC wire unit to SI (m, m/s, N, Pa, °C, Hz)."""
+WIRE_UNIT_TO_SI = {"": 1.0, "mm": 1e-3, "mm/s": 1e-3, "N": 1.0, "bar": 1e5, "degC": 1.0, "Hz": 1.0, "V": 1.0,
+                   "A": 1.0, "us": 1e-6, "ms": 1e-3}
+"""Factor from a DBC wire unit to SI (m, m/s, N, Pa, °C, Hz, V, A, s)."""
 
 _STRUCT_CODES = {(8, False): "B", (8, True): "b", (16, False): "H", (16, True): "h", (32, False): "I", (32, True): "i"}
 
@@ -65,3 +66,22 @@ class SampleDecoder(ByteAlignedDecoder):
         """Decode an 8-byte SAMPLE payload; raises ``struct.error`` on a wrong length."""
         counter, displacement, velocity, force = self._unpack(data)
         return counter, displacement * self._k_displacement, velocity * self._k_velocity, force * self._k_force
+
+
+class SampleMonitorDecoder(ByteAlignedDecoder):
+    """SAMPLE_MONITOR (0x181) -> ``(counter, stack_voltage_v, stack_current_a, displacement_setpoint_m)``."""
+
+    def __init__(self) -> None:
+        message = load_database().get_message_by_name("SAMPLE_MONITOR")
+        super().__init__(message)
+        if self.signal_names != ("sample_counter", "stack_voltage_v", "stack_current_a", "displacement_setpoint_mm"):
+            raise ValueError(f"SAMPLE_MONITOR layout changed in the DBC: {self.signal_names}")
+        if any(self.offsets):
+            raise ValueError("SAMPLE_MONITOR signals with an offset are not supported by the fast decoder")
+        self._unpack = self.struct.unpack
+        _, self._k_voltage, self._k_current, self._k_setpoint = self.factors
+
+    def decode(self, data: bytes | bytearray) -> tuple[int, float, float, float]:
+        """Decode an 8-byte SAMPLE_MONITOR payload; raises ``struct.error`` on a wrong length."""
+        counter, voltage, current, setpoint = self._unpack(data)
+        return counter, voltage * self._k_voltage, current * self._k_current, setpoint * self._k_setpoint

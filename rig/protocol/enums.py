@@ -39,9 +39,12 @@ WaveformMode = choices_enum("WaveformMode", "WAVEFORM_CMD", "waveform_mode")
 """WAVEFORM_CMD.waveform_mode."""
 HostState = choices_enum("HostState", "HEARTBEAT", "host_state")
 """HEARTBEAT.host_state: IDLE, RUNNING, FAULT."""
+SetpointState = choices_enum("SetpointState", "SETPOINT_STATUS", "setpoint_state")
+"""SETPOINT_STATUS.setpoint_state: IDLE, FILLING, PLAYING, DONE, FAULT."""
 
 RIG_FAULT_NAMES: dict[int, str] = {code.value: code.name for code in RigFaultCode if code.value}
 """Rig fault code (= bit index in fault_bits) -> label, without NONE."""
 
-__all__ = ["FaultAction", "HostState", "RIG_FAULT_NAMES", "RigFaultCode", "RigState", "WaveformMode",
+__all__ = ["FaultAction", "HostState", "RIG_FAULT_NAMES", "RigFaultCode", "RigState", "SetpointState",
+           "WaveformMode",
            "choices_enum", "label_of"]

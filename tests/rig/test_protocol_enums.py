@@ -20,7 +20,7 @@ ROOT = Path(__file__).resolve().parents[2]
 PACKAGES = ("rig", "service", "identify", "control", "pzdrig")
 ENUM_SIGNALS = {"RigState": ("RIG_STATUS", "rig_state"), "RigFaultCode": ("FAULT", "fault_code"),
                 "FaultAction": ("FAULT", "fault_action"), "WaveformMode": ("WAVEFORM_CMD", "waveform_mode"),
-                "HostState": ("HEARTBEAT", "host_state")}
+                "HostState": ("HEARTBEAT", "host_state"), "SetpointState": ("SETPOINT_STATUS", "setpoint_state")}
 
 
 def dbc_choices(message: str, signal: str) -> dict[int, str]:
@@ -120,3 +120,11 @@ def test_decoded_status_and_fault_frames_carry_the_dbc_labels(channel: str, peer
             assert (frame.code, frame.name, frame.action) == (value, label, actions[action])
     finally:
         link.close()
+
+
+def test_setpoint_stream_codes_are_the_contracts() -> None:
+    """Issue 12's wire values: waveform_mode 4 STREAM, fault codes 10/11, the setpoint states."""
+    assert int(enums.WaveformMode.STREAM) == 4
+    assert (int(enums.RigFaultCode.SETPOINT_TIMEOUT), int(enums.RigFaultCode.SETPOINT_GAP)) == (10, 11)
+    assert [s.name for s in enums.SetpointState] == ["IDLE", "FILLING", "PLAYING", "DONE", "FAULT"]
+    assert {"SETPOINT_TIMEOUT", "SETPOINT_GAP"} <= {code.value for code in FaultCode}

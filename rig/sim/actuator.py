@@ -1,7 +1,11 @@
 """Servo-hydraulic actuator: reference generator, closed-loop servo with flow and force limits.
 
 - Reference: HOLD (fixed), SINE (offset + A sin(phase), counts cycles, ends in HOLD at the offset after
-  ``cycles`` if > 0; the reference first ramps to the offset), RAMP (to a target at a bounded velocity).
+  ``cycles`` if > 0; the reference first ramps to the offset), RAMP (to a target at a bounded velocity),
+  STREAM (the setpoint buffer ``spbuf``, a ring of points one ``AC_SP_PERIOD`` apart, linearly
+  interpolated at the plant's time; first a ramp to point 0; at the last point of a stream whose end
+  is known it holds there (flag DONE), before it (more points due but not written) it holds at the
+  last written point (flag DRY): the firmware trips on either flag it does not expect).
 - Servo: closed-loop 2nd order (natural frequency, damping ratio) on the position error; the
   commanded actuator force m*a + F_damper is limited to +-A_piston * p_supply (force limit) and the
   velocity to the servo valve's flow limit, which scales with sqrt(p_supply / p_nominal).
@@ -17,18 +21,20 @@ import numpy as np
 
 from pzdrig.numba_cache import cached_njit
 
-MODE_HOLD, MODE_SINE, MODE_RAMP = 0, 1, 2
+MODE_HOLD, MODE_SINE, MODE_RAMP, MODE_STREAM = 0, 1, 2, 3
+SP_FLAG_OK, SP_FLAG_DRY, SP_FLAG_DONE = 0, 1, 2
 
 # parameters
 AP_WN, AP_ZETA, AP_MASS, AP_AREA, AP_PS_NOM, AP_VMAX, AP_LOCK_TAU, AP_PS_TAU, AP_STROKE = range(9)
 # command vector (set by the firmware)
-AC_MODE, AC_AMP, AC_OMEGA, AC_OFFSET, AC_CYCLES, AC_RAMP_V, AC_RAMP_TARGET, AC_ENABLED, AC_PS_TARGET = range(
-    9
-)
-N_ACT_CMD = 9
-# state: position, velocity, reference, phase, cycles done, approach flag, supply pressure, force cmd
-AS_X, AS_V, AS_XREF, AS_PHASE, AS_CYCLES, AS_APPROACH, AS_PS, AS_FCMD = range(8)
-N_ACT_STATE = 8
+AC_MODE, AC_AMP, AC_OMEGA, AC_OFFSET, AC_CYCLES, AC_RAMP_V, AC_RAMP_TARGET, AC_ENABLED, AC_PS_TARGET = range(9)
+# setpoint stream: point period (s), points written since the reset, end known (1.0)
+AC_SP_PERIOD, AC_SP_WRITTEN, AC_SP_END = range(9, 12)
+N_ACT_CMD = 12
+# state: position, velocity, reference, phase, cycles done, approach flag, supply pressure, force cmd,
+# stream position (points since point 0, fractional), stream flag (SP_FLAG_*)
+AS_X, AS_V, AS_XREF, AS_PHASE, AS_CYCLES, AS_APPROACH, AS_PS, AS_FCMD, AS_SP_POS, AS_SP_FLAG = range(10)
+N_ACT_STATE = 10
 
 
 @dataclass(frozen=True)
@@ -65,20 +71,46 @@ class ActuatorParams:
 
 
 @cached_njit
-def reference_step(st, cmd, dt):
-    """Advance the position reference by dt according to the command vector."""
+def stream_step(st, cmd, spbuf, dt):
+    """Advance the STREAM reference by dt: linear interpolation between buffered points."""
+    cap = spbuf.shape[0]
+    last = cmd[AC_SP_WRITTEN] - 1.0
+    pos = st[AS_SP_POS] + dt / cmd[AC_SP_PERIOD]
+    if pos >= last:
+        pos = last
+        st[AS_XREF] = spbuf[int(last) % cap]
+        st[AS_SP_FLAG] = SP_FLAG_DONE if cmd[AC_SP_END] > 0.5 else SP_FLAG_DRY
+        cmd[AC_MODE] = MODE_HOLD
+    else:
+        k = int(pos)
+        w = pos - k
+        st[AS_XREF] = spbuf[k % cap] * (1.0 - w) + spbuf[(k + 1) % cap] * w
+    st[AS_SP_POS] = pos
+
+
+@cached_njit
+def reference_step(st, cmd, spbuf, dt):
+    """Advance the position reference by dt according to the command vector (``spbuf``: STREAM points)."""
     mode = int(cmd[AC_MODE])
-    if mode == MODE_RAMP or (mode == MODE_SINE and st[AS_APPROACH] > 0.5):
-        target = cmd[AC_RAMP_TARGET] if mode == MODE_RAMP else cmd[AC_OFFSET]
+    if mode == MODE_RAMP or ((mode == MODE_SINE or mode == MODE_STREAM) and st[AS_APPROACH] > 0.5):  # noqa: SIM109 (numba)
+        if mode == MODE_RAMP:
+            target = cmd[AC_RAMP_TARGET]
+        elif mode == MODE_SINE:
+            target = cmd[AC_OFFSET]
+        else:
+            target = spbuf[0]
         step = cmd[AC_RAMP_V] * dt
         err = target - st[AS_XREF]
         if abs(err) <= step:
             st[AS_XREF] = target
-            if mode == MODE_SINE:
+            if mode != MODE_RAMP:
                 st[AS_APPROACH] = 0.0
                 st[AS_PHASE] = 0.0
+                st[AS_SP_POS] = 0.0
         else:
             st[AS_XREF] += step if err > 0 else -step
+    elif mode == MODE_STREAM:
+        stream_step(st, cmd, spbuf, dt)
     elif mode == MODE_SINE:
         st[AS_PHASE] += cmd[AC_OMEGA] * dt
         if st[AS_PHASE] >= 2.0 * math.pi:

@@ -7,9 +7,10 @@ RIG_STATUS at 20 Hz and SAMPLE frames paced by the wall clock (the plant's sampl
 monotonic clock, so the mean rate is exact; frames go out in small batches every tick).
 
 Layers, each built on the one before: ``firmware_params`` (wire codes, limits, timing),
-``firmware_stream`` (clock, bus I/O under injected faults, SAMPLE stream), ``firmware_supervision``
-(state, ``trip``, watchdog, limits, RIG_STATUS), ``firmware_commands`` (host frame handlers) and this
-module: the main loop on its own thread.
+``firmware_stream`` (clock, bus I/O under injected faults, SAMPLE and SAMPLE_MONITOR stream),
+``firmware_supervision`` (state, ``trip``, watchdog, limits, RIG_STATUS), ``firmware_setpoints``
+(setpoint ring, STREAM playing and its checks, SETPOINT_STATUS), ``firmware_commands`` (host frame
+handlers) and this module: the main loop on its own thread.
 """
 
 from __future__ import annotations
@@ -114,11 +115,13 @@ class SimRigController(FirmwareCommands):
         if len(raw):
             self._emit_samples(raw)
         self._check_runtime(truth, now)
+        self._check_setpoints(now)
         self._check_watchdog(now)
         self._inject_error_frames(now)
         if now >= self._next_status:
             self._next_status = max(self._next_status + self.params.status_period_s, now)
             self._send_status(truth)
+        self._maybe_send_setpoint_status(now)
 
     def on_fault_change(self, name: str, params: dict | None) -> None:
         """FaultInjector observer: immediate effects of switching a fault."""

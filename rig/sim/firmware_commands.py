@@ -1,8 +1,9 @@
 """The simulated firmware's command handlers (``FirmwareCommands``): every host frame of
-rig/protocol/pzdrig.dbc (HEARTBEAT, ESTOP, HYDRAULICS_CMD, WAVEFORM_CMD, SAMPLE_CONFIG, LIMIT_CONFIG)
-decoded and checked; a malformed or out-of-limit command trips COMMAND_INVALID (no action).
+rig/protocol/pzdrig.dbc (HEARTBEAT, ESTOP, HYDRAULICS_CMD, WAVEFORM_CMD, SAMPLE_CONFIG, LIMIT_CONFIG;
+SETPOINT_CONFIG and SETPOINT_STREAM are the setpoint layer's) decoded and checked; a malformed or
+out-of-limit command trips COMMAND_INVALID (no action).
 
-Built on ``rig.sim.firmware_supervision.FirmwareSupervision``.
+Built on ``rig.sim.firmware_setpoints.FirmwareSetpoints``.
 """
 
 from __future__ import annotations
@@ -24,16 +25,17 @@ from pzdrig.rig.sim.firmware_params import (
     MODE_RAMP_TO_NEUTRAL,
     MODE_SINE,
     MODE_STOP,
+    MODE_STREAM,
     RAMPING,
     RUNNING,
     FirmwareLimits,
 )
-from pzdrig.rig.sim.firmware_supervision import FirmwareSupervision
+from pzdrig.rig.sim.firmware_setpoints import FirmwareSetpoints
 
 log = logging.getLogger("pzdrig.rig.sim.firmware")  # the firmware's one logger, whichever layer logs
 
 
-class FirmwareCommands(FirmwareSupervision):
+class FirmwareCommands(FirmwareSetpoints):
     """Decodes host frames and runs ``_on_<message name>`` for each."""
 
     def _handle(self, msg: can.Message) -> None:
@@ -95,6 +97,9 @@ class FirmwareCommands(FirmwareSupervision):
                 self.plant.ramp_to(0.0, self.plant.params.actuator.neutral_ramp_velocity_m_s)
             self.state = RAMPING
             return
+        if mode == MODE_STREAM:
+            self._start_stream()
+            return
         if mode != MODE_SINE:
             self.trip(COMMAND_INVALID, ACTION_NONE, mode)
             return
@@ -122,6 +127,7 @@ class FirmwareCommands(FirmwareSupervision):
             self.trip(COMMAND_INVALID, ACTION_NONE, rate)
             return
         self.stream_enabled = int(sig["stream_enable"]) == 1
+        self.monitor_enabled = int(sig["monitor_enable"]) == 1
         if rate != self.sample_rate_hz:
             self.sample_rate_hz = rate
             with self.plant.lock:

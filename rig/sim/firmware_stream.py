@@ -1,6 +1,7 @@
 """The simulated firmware's bus side (``FirmwareStream``): its clock, the receive and transmit path under
 the injected bus faults (bus-off, dropped and duplicated frames), CAN error frames, and the SAMPLE
-stream (sensor model, spikes and dropouts, 16-bit sample counter, fast frame encoding).
+stream (sensor model, spikes and dropouts, 16-bit sample counter, fast frame encoding), with a
+SAMPLE_MONITOR frame just before each SAMPLE while ``monitor_enabled`` (dropped and duplicated like SAMPLE).
 
 The base of ``rig.sim.firmware.SimRigController``; supervision and commands build on it.
 """
@@ -16,7 +17,7 @@ from pzdrig.rig.protocol.dbc import load_database
 from pzdrig.rig.sim.fastframe import FastFrameEncoder
 from pzdrig.rig.sim.faults import FaultInjector
 from pzdrig.rig.sim.firmware_params import CAN_ERR_CRTL, FirmwareParams
-from pzdrig.rig.sim.plant import SR_F, SR_TEMP, SR_V, SR_X, Plant
+from pzdrig.rig.sim.plant import SR_CURR, SR_F, SR_TEMP, SR_V, SR_VOLT, SR_X, SR_XREF, Plant
 from pzdrig.rig.sim.sensors import SensorModel
 
 log = logging.getLogger("pzdrig.rig.sim.firmware")  # the firmware's one logger, whichever layer logs
@@ -42,10 +43,12 @@ class FirmwareStream:
         self.db = load_database()
         self._msg = {m.name: m for m in self.db.messages}
         self._sample_encoder = FastFrameEncoder(self._msg["SAMPLE"])
+        self._monitor_encoder = FastFrameEncoder(self._msg["SAMPLE_MONITOR"])
         self._rng = np.random.default_rng(seed)
         self.sample_counter = 0
         self.sample_rate_hz = self.params.internal_sample_rate_hz
         self.stream_enabled = False
+        self.monitor_enabled = False
         with self.plant.lock:
             self.plant.set_sampling(self.sample_rate_hz)  # the firmware's own sensor clock
         self._next_error_frame = 0.0
@@ -129,7 +132,23 @@ class FirmwareStream:
             force_n=measured["force"],
         )
         frame_id = self._sample_encoder.frame_id
-        for row in payloads:
+        if not self.monitor_enabled:
+            for row in payloads:
+                self._send(
+                    can.Message(arbitration_id=frame_id, data=row.tobytes(), is_extended_id=False), is_sample=True
+                )
+            return
+        monitor = self.sensors.measure_monitor(raw[:, SR_VOLT], raw[:, SR_CURR], raw[:, SR_XREF])
+        monitor_payloads = self._monitor_encoder.encode(
+            sample_counter=counters,
+            stack_voltage_v=monitor["voltage"],
+            stack_current_a=monitor["current"],
+            displacement_setpoint_mm=monitor["setpoint"] * 1e3,
+        )
+        monitor_id = self._monitor_encoder.frame_id
+        for monitor_row, row in zip(monitor_payloads, payloads, strict=True):
+            self._send(can.Message(arbitration_id=monitor_id, data=monitor_row.tobytes(), is_extended_id=False),
+                       is_sample=True)
             self._send(
                 can.Message(arbitration_id=frame_id, data=row.tobytes(), is_extended_id=False), is_sample=True
             )

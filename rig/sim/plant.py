@@ -1,8 +1,8 @@
 """The whole rig plant in one compiled kernel: amplifier -> stack -> damper <- actuator.
 
 ``Plant`` owns the state vectors and advances them in fixed internal steps (default 20 kHz) up to a
-requested time, recording noise-free samples (x, v, F, temperature, amplifier voltage) on the sample
-clock. Callers (the firmware) hold ``Plant.lock`` while changing commands.
+requested time, recording noise-free samples (x, v, F, temperature, amplifier voltage and current,
+position reference) on the sample clock; ``spbuf`` is the setpoint ring the STREAM reference plays. Callers (the firmware) hold ``Plant.lock`` while changing commands.
 """
 
 from __future__ import annotations
@@ -18,17 +18,25 @@ from pzdrig.rig.sim.actuator import (
     AC_PS_TARGET,
     AC_RAMP_TARGET,
     AC_RAMP_V,
+    AC_SP_END,
+    AC_SP_PERIOD,
+    AC_SP_WRITTEN,
+    AS_APPROACH,
     AS_PS,
+    AS_SP_FLAG,
+    AS_SP_POS,
     AS_X,
     AS_XREF,
     MODE_HOLD,
+    MODE_STREAM,
     N_ACT_CMD,
     N_ACT_STATE,
+    SP_FLAG_OK,
     ActuatorParams,
     actuator_step,
     reference_step,
 )
-from pzdrig.rig.sim.amplifier_model import AMS_V, N_AMP_STATE, AmplifierParams, amplifier_step
+from pzdrig.rig.sim.amplifier_model import AMS_I, AMS_V, N_AMP_STATE, AmplifierParams, amplifier_step
 from pzdrig.rig.sim.damper import DS_F, DS_T, DamperParams, damper_step, initial_damper_state
 from pzdrig.rig.sim.piezo import PZ_CAP, PiezoParams, initial_piezo_state, piezo_step
 
@@ -37,8 +45,10 @@ from pzdrig.numba_cache import cached_njit
 # amplifier command vector
 AMC_TARGET, AMC_SLEW = range(2)
 # sample record columns
-SR_T, SR_X, SR_V, SR_F, SR_TEMP, SR_VOLT = range(6)
-N_SR = 6
+SR_T, SR_X, SR_V, SR_F, SR_TEMP, SR_VOLT, SR_CURR, SR_XREF = range(8)
+N_SR = 8
+SETPOINT_CAPACITY = 4096
+"""Points the setpoint ring holds by default (the firmware's buffer)."""
 
 
 @dataclass(frozen=True)
@@ -53,7 +63,7 @@ class PlantParams:
 
 @cached_njit(nogil=True)
 def run_steps(
-    n_steps, t0, dt, ds, dp, pzs, pz, acs, ap, acmd, ams, am, amcmd, t_next_sample, sample_period, out
+    n_steps, t0, dt, ds, dp, pzs, pz, acs, ap, acmd, spbuf, ams, am, amcmd, t_next_sample, sample_period, out
 ):
     """Advance n_steps of dt from t0; record samples at t_next_sample + k*sample_period into out.
 
@@ -64,10 +74,11 @@ def run_steps(
     x_prev = acs[AS_X]
     v_prev = acs[1]
     f_prev = ds[DS_F]
+    r_prev = acs[AS_XREF]
     for _ in range(n_steps):
         volt = amplifier_step(ams, am, amcmd[AMC_TARGET], amcmd[AMC_SLEW], pz[PZ_CAP], dt)
         s = piezo_step(pzs, pz, volt, dt)
-        reference_step(acs, acmd, dt)
+        reference_step(acs, acmd, spbuf, dt)
         actuator_step(acs, ap, acmd, ds[DS_F], dt)
         f = damper_step(ds, dp, acs[AS_X], acs[1], s, dt, True)
         t_new = t + dt
@@ -79,11 +90,14 @@ def run_steps(
             out[n_rec, SR_F] = f_prev + w * (f - f_prev)
             out[n_rec, SR_TEMP] = ds[DS_T]
             out[n_rec, SR_VOLT] = volt
+            out[n_rec, SR_CURR] = ams[AMS_I]
+            out[n_rec, SR_XREF] = r_prev + w * (acs[AS_XREF] - r_prev)
             n_rec += 1
             t_next_sample += sample_period
         x_prev = acs[AS_X]
         v_prev = acs[1]
         f_prev = f
+        r_prev = acs[AS_XREF]
         t = t_new
     return n_rec, t_next_sample
 
@@ -114,6 +128,8 @@ class Plant:
         self.sample_period_s = 0.0
         self.next_sample_s = 0.0
         self._buf = np.empty((4096, N_SR))
+        self.spbuf = np.zeros(SETPOINT_CAPACITY)
+        self.acmd[AC_SP_PERIOD] = 1e-3
 
     # -- commands (call with the lock held) ------------------------------------------------------
     def set_sampling(self, rate_hz: float) -> None:
@@ -165,6 +181,51 @@ class Plant:
         self.acs[AS_APPROACH] = 1.0 if abs(self.acs[AS_XREF] - offset_m) > 1e-9 else 0.0
         self.acmd[AC_MODE] = MODE_SINE
 
+    # -- setpoint stream (STREAM mode) -----------------------------------------------------------
+    def reset_setpoints(self, point_period_s: float, capacity: int | None = None) -> None:
+        """Empty the setpoint ring (a new ring if ``capacity`` differs), points ``point_period_s`` apart;
+        leaves STREAM mode for HOLD at the present reference."""
+        if capacity is not None and capacity != self.spbuf.shape[0]:
+            self.spbuf = np.zeros(int(capacity))
+        if int(self.acmd[AC_MODE]) == MODE_STREAM:
+            self.acmd[AC_MODE] = MODE_HOLD
+        self.acmd[AC_SP_PERIOD] = point_period_s
+        self.acmd[AC_SP_WRITTEN] = 0.0
+        self.acmd[AC_SP_END] = 0.0
+        self.acs[AS_SP_POS] = 0.0
+        self.acs[AS_SP_FLAG] = SP_FLAG_OK
+
+    def setpoint_free(self) -> int:
+        """Points the ring can take now (the played ones are reusable, the one being left is not)."""
+        return self.spbuf.shape[0] - int(self.acmd[AC_SP_WRITTEN]) + int(self.acs[AS_SP_POS])
+
+    def append_setpoints(self, points_m: list[float], end: bool) -> None:
+        """Append points (m); ValueError if they do not fit (see ``setpoint_free``)."""
+        if len(points_m) > self.setpoint_free():
+            raise ValueError(f"setpoint buffer overflow: {len(points_m)} points, {self.setpoint_free()} free")
+        written = int(self.acmd[AC_SP_WRITTEN])
+        cap = self.spbuf.shape[0]
+        for i, point in enumerate(points_m):
+            self.spbuf[(written + i) % cap] = point
+        self.acmd[AC_SP_WRITTEN] = written + len(points_m)
+        if end:
+            self.acmd[AC_SP_END] = 1.0
+
+    def start_stream(self, approach_velocity_m_s: float) -> None:
+        """Play the ring from point 0: first a ramp from the reference to it at ``approach_velocity_m_s``."""
+        self.acmd[AC_RAMP_V] = approach_velocity_m_s
+        self.acs[AS_SP_POS] = 0.0
+        self.acs[AS_SP_FLAG] = SP_FLAG_OK
+        self.acs[AS_APPROACH] = 1.0 if abs(self.acs[AS_XREF] - self.spbuf[0]) > 1e-9 else 0.0
+        self.acmd[AC_MODE] = MODE_STREAM
+
+    def setpoint_progress(self) -> tuple[int, int]:
+        """(points played, stream flag SP_FLAG_*): points whose time has come since point 0 was reached."""
+        if int(self.acmd[AC_MODE]) == MODE_STREAM and self.acs[AS_APPROACH] > 0.5:
+            return 0, int(self.acs[AS_SP_FLAG])
+        written = int(self.acmd[AC_SP_WRITTEN])
+        return min(int(self.acs[AS_SP_POS]) + 1, written), int(self.acs[AS_SP_FLAG])
+
     def set_supply_target(self, pressure_pa: float) -> None:
         self.acmd[AC_PS_TARGET] = pressure_pa
 
@@ -192,6 +253,7 @@ class Plant:
             self.acs,
             self.ap,
             self.acmd,
+            self.spbuf,
             self.ams,
             self.am,
             self.amcmd,

@@ -1,6 +1,8 @@
 """Rig sensors on the sample clock: offset, Gaussian noise and quantisation (the DBC's scale).
 
-Displacement (LVDT), velocity (velocity transducer), force (load cell), oil temperature (PT100).
+Displacement (LVDT), velocity (velocity transducer), force (load cell), oil temperature (PT100), and
+the monitor channels (amplifier output voltage and current; the displacement reference is digital:
+quantised only).
 Faults: a spike adds a value to the next samples of one channel; a dropout freezes a channel at
 its last value (a dead sensor or a broken cable on a sample-and-hold ADC).
 """
@@ -27,6 +29,13 @@ class SensorParams:
     force_quantum_n: float = 1.0  # DBC: 1 N
     temperature_noise_c: float = 0.02
     temperature_quantum_c: float = 0.01  # DBC: 0.01 degC
+    voltage_noise_v: float = 0.02
+    voltage_offset_v: float = 0.01
+    voltage_quantum_v: float = 0.01  # DBC: 0.01 V
+    current_noise_a: float = 2e-4
+    current_offset_a: float = 0.0
+    current_quantum_a: float = 1e-4  # DBC: 0.0001 A
+    setpoint_quantum_m: float = 1e-5  # DBC: 0.01 mm
 
 
 class SensorModel:
@@ -77,6 +86,20 @@ class SensorModel:
             elif n:
                 self._last[name] = float(out[name][-1])
         return out, used
+
+    def measure_monitor(self, voltage_v: np.ndarray, current_a: np.ndarray,
+                        setpoint_m: np.ndarray) -> dict[str, np.ndarray]:
+        """SAMPLE_MONITOR channels: stack voltage and current with offset, noise and quantisation;
+        the reference quantised to the wire's 0.01 mm."""
+        p = self.params
+        n = len(voltage_v)
+        return {
+            "voltage": self._quantise(voltage_v + p.voltage_offset_v + self.rng.normal(0.0, p.voltage_noise_v, n),
+                                      p.voltage_quantum_v),
+            "current": self._quantise(current_a + p.current_offset_a + self.rng.normal(0.0, p.current_noise_a, n),
+                                      p.current_quantum_a),
+            "setpoint": self._quantise(np.asarray(setpoint_m, dtype=float), p.setpoint_quantum_m),
+        }
 
     def temperature(self, temperature_c: float) -> float:
         p = self.params

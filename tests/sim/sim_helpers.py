@@ -82,7 +82,7 @@ class HostBus:
         self, rate_hz: int = 5000, amplitude_mm: float = 22.0, frequency_hz: float = 1.0, cycles: int = 0
     ) -> None:
         self.send("HYDRAULICS_CMD", hydraulics_enable=1, hydraulics_key=0x5A)
-        self.send("SAMPLE_CONFIG", sample_rate_hz=rate_hz, stream_enable=1)
+        self.send("SAMPLE_CONFIG", sample_rate_hz=rate_hz, stream_enable=1, monitor_enable=0)
         self.send(
             "WAVEFORM_CMD",
             waveform_mode=1,

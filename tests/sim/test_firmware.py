@@ -48,7 +48,7 @@ def test_samples_at_configured_rate_without_gaps_and_status_at_20_hz(host):
 def test_sample_counter_wraps_at_65536(sim, host):
     host.start_heartbeat()
     sim.firmware.sample_counter = 65530
-    host.send("SAMPLE_CONFIG", sample_rate_hz=5000, stream_enable=1)
+    host.send("SAMPLE_CONFIG", sample_rate_hz=5000, stream_enable=1, monitor_enable=0)
     c = counters(host.collect(0.3))
     assert 65535 in c and 0 in c
     assert np.all(np.diff(c) % 65536 == 1)

@@ -113,7 +113,7 @@ FEEDER = textwrap.dedent(
         bus.send(can.Message(arbitration_id=m.frame_id, data=m.encode(s), is_extended_id=False))
     send("HEARTBEAT", heartbeat_counter=0, host_state=1)
     send("HYDRAULICS_CMD", hydraulics_enable=1, hydraulics_key=0x5A)
-    send("SAMPLE_CONFIG", sample_rate_hz=1000, stream_enable=1)
+    send("SAMPLE_CONFIG", sample_rate_hz=1000, stream_enable=1, monitor_enable=0)
     send("WAVEFORM_CMD", waveform_mode=1, amplitude_mm=20, frequency_hz=1, offset_mm=0, cycles=0)
     k = 1
     print("feeding", flush=True)

@@ -144,3 +144,36 @@ def step_voltage_on_triangle(amplitude_m: float, velocity_m_s: float, low_v: flo
     k_down = int(round(1.5 * period / tick_s))
     u[k_up:k_down] = high_v
     return x, u, [k_up, k_down]
+
+
+def identification_records(duration_s: float = 8.0, seed: int = 0, noise: bool = True,
+                           tick_s: float = 1e-3) -> list[PzdRecord]:
+    """A training set: band-limited random motion (5 mm r.m.s., 0.2..10 Hz) under random telegraph
+    commands with mean dwells 1, 10 and 50 ms; voltage steps -20 <-> 150 V on triangles at 0.03 and
+    0.15 m/s (20 mm); 1.5 Hz, 10 mm sines at -20, 60 and 150 V (3 s). Sensor noise seeded from ``seed``."""
+    def noise_seed(i: int) -> int | None:
+        return seed * 100 + i if noise else None
+
+    out = []
+    for i, dwell in enumerate((0.001, 0.01, 0.05)):
+        x = random_displacement(0.005, 0.2, 10.0, duration_s, seed * 100 + 10 + i, tick_s)
+        u = telegraph_voltage(duration_s, seed * 100 + 20 + i, dwell, tick_s=tick_s)
+        out.append(simulate_record(f"random dwell {dwell * 1e3:g} ms", x, u, tick_s, noise_seed=noise_seed(i)))
+    for i, vel in enumerate((0.03, 0.15)):
+        x, u, _ = step_voltage_on_triangle(0.02, vel, VOLTAGE_MIN_V, VOLTAGE_MAX_V, tick_s)
+        out.append(simulate_record(f"steps on triangle {vel:g} m/s", x, u, tick_s, noise_seed=noise_seed(5 + i)))
+    for i, volts in enumerate((VOLTAGE_MIN_V, 60.0, VOLTAGE_MAX_V)):
+        x = sine_displacement(0.01, 1.5, 3.0, tick_s)
+        out.append(simulate_record(f"sine 1.5 Hz {volts:g} V", x, np.full(len(x), volts), tick_s,
+                                   noise_seed=noise_seed(8 + i)))
+    return out
+
+
+def held_out_record(duration_s: float = 10.0, seed: int = 99, noise: bool = True, mean_dwell_s: float = 0.01,
+                    tick_s: float = 1e-3) -> PzdRecord:
+    """A validation record unlike the training set's seeds and band: 6 mm r.m.s., 0.3..12 Hz random
+    motion, random telegraph command (uniform levels, ``mean_dwell_s``)."""
+    x = random_displacement(0.006, 0.3, 12.0, duration_s, seed, tick_s)
+    u = telegraph_voltage(duration_s, seed + 1, mean_dwell_s, tick_s=tick_s)
+    return simulate_record(f"held-out random dwell {mean_dwell_s * 1e3:g} ms", x, u, tick_s,
+                           noise_seed=seed if noise else None)

@@ -51,7 +51,9 @@ def model_damper(model: Any, name: str | None = None) -> DamperInLoop:
         from pzdrig.identify.export import controller_model_from_dict
 
         model = controller_model_from_dict(model)
-    return damper_from_controller_model(model, name or f"identified:{getattr(model, 'name', type(model).__name__)}")
+    return damper_from_controller_model(
+        model, name or f"identified:{getattr(model, 'name', type(model).__name__)}"
+    )
 
 
 def _law(law: str | LawSpec) -> LawSpec:
@@ -62,7 +64,8 @@ def _ratio(num: float | None, den: float | None) -> float | None:
     return num / den if num is not None and den else None
 
 
-def _gap_db(truth: float | None, model: float | None) -> float | None:
+def gap_db(truth: float | None, model: float | None) -> float | None:
+    """20 log10(truth / model) of two r.m.s. values (dB); None when either is None or 0."""
     return 20.0 * math.log10(truth / model) if truth and model else None
 
 
@@ -100,22 +103,47 @@ def closed_loop_check(
             "sim_pzd": simulate(sc.params, road, spec, truth),
         }
         m = {k: compute_metrics(r, sc.settle_s) for k, r in runs.items()}
-        row: dict = {
-            "scenario": name,
-            "law": spec.law.name.lower() if spec.law.name != "OPTIMAL" else f"optimal alpha={spec.alpha:g}",
-            "duration_s": sc.duration_s,
-            "settle_s": sc.settle_s,
-            "damper": damper.name,
-            "passive_exposure_h": m["passive"]["exposure_reduced_comfort_h"],
-            "passive_acc_k_wk_rms_m_s2": m["passive"]["acc_k_wk_rms_m_s2"],
-        }
-        for run in ("model", "sim_pzd"):
-            for key, col in _RUN_FIELDS.items():
-                row[f"{run}_{col}"] = m[run][key]
-        row["gap_wk_db"] = _gap_db(row["sim_pzd_acc_k_wk_rms_m_s2"], row["model_acc_k_wk_rms_m_s2"])
-        row["exposure_ratio"] = _ratio(row["model_exposure_h"], row["sim_pzd_exposure_h"])
-        rows.append(row)
+        rows.append(
+            gap_row(
+                name, spec, sc.duration_s, sc.settle_s, damper.name, m["passive"], m["model"], m["sim_pzd"]
+            )
+        )
     return rows
+
+
+def law_label(spec: LawSpec) -> str:
+    """'comfort' for the optimal law at alpha 1, 'optimal alpha=A' for a blend, else the law's name."""
+    if spec.law.name != "OPTIMAL":
+        return spec.law.name.lower().replace("_", "-")
+    return "comfort" if spec.alpha == 1.0 else f"optimal alpha={spec.alpha:g}"
+
+
+def gap_row(
+    scenario: str,
+    law: LawSpec,
+    duration_s: float,
+    settle_s: float,
+    damper_name: str,
+    passive: dict,
+    model: dict,
+    sim_pzd: dict,
+) -> dict:
+    """One row of ``closed_loop_check`` from the three runs' ``control.metrics.compute_metrics`` dicts."""
+    row: dict = {
+        "scenario": scenario,
+        "law": law_label(law),
+        "duration_s": duration_s,
+        "settle_s": settle_s,
+        "damper": damper_name,
+        "passive_exposure_h": passive["exposure_reduced_comfort_h"],
+        "passive_acc_k_wk_rms_m_s2": passive["acc_k_wk_rms_m_s2"],
+    }
+    for run, m in (("model", model), ("sim_pzd", sim_pzd)):
+        for key, col in _RUN_FIELDS.items():
+            row[f"{run}_{col}"] = m[key]
+    row["gap_wk_db"] = gap_db(row["sim_pzd_acc_k_wk_rms_m_s2"], row["model_acc_k_wk_rms_m_s2"])
+    row["exposure_ratio"] = _ratio(row["model_exposure_h"], row["sim_pzd_exposure_h"])
+    return row
 
 
 def _fmt(value: float | None, digits: int = 3) -> str:

@@ -42,6 +42,7 @@ class TableContext:
     def __init__(self, sample_run: Path = SAMPLE_RUN) -> None:
         self.sample_run = sample_run
         self._dampers: dict[str, DamperInLoop] = {}
+        self.documents: dict[str, dict] = {}
         self._metrics: dict[tuple, dict] = {}
 
     def export(self, model: str) -> DamperInLoop:
@@ -53,6 +54,7 @@ class TableContext:
             doc = run_identification(
                 [str(self.sample_run)], model, seed=0, make_plots=False
             ).controller_export
+            self.documents[model] = doc
             self._dampers[key] = damper_from_controller_model(
                 controller_model_from_dict(doc), f"identified {model}"
             )
@@ -239,6 +241,36 @@ def comfort_gain_table(ctx: TableContext) -> str:
     return _table(header, rows)
 
 
+#: parameter groups of an export shown in the summary: (label, parameter names, unit)
+_SUMMARY_GROUPS = (
+    ("c(U) (N·s/m)", ("c", "c0")),
+    ("stiffness k(U) (N/m)", ("k", "k0")),
+    ("offset f0(U) (N)", ("f0",)),
+)
+
+
+def _whole(x: float) -> str:
+    """A force-like value to the unit, thousands separated by a space ('0' below 0.5)."""
+    return "0" if abs(x) < 0.5 else f"{x:,.0f}".replace(",", " ")
+
+
+def export_summary(ctx: TableContext) -> str:
+    """Per identified export: input lag and the range over the input of its c, stiffness and offset."""
+    rows = []
+    for model in IDENTIFIED_MODELS:
+        ctx.export(model)
+        doc = ctx.documents[model]
+        groups: dict[str, list[float]] = {}
+        for par in doc.get("model", {}).get("parameters", []):
+            groups.setdefault(par["name"].split("[")[0], []).append(float(par["value"]))
+        cells = [f"`{model}`", fmt(float(doc["input_lag_s"]))]
+        for _label, names in _SUMMARY_GROUPS:
+            vals = [v for n in names for v in groups.get(n, [])]
+            cells.append(f"{_whole(min(vals))} … {_whole(max(vals))}" if vals else "—")
+        rows.append(cells)
+    return _table(["export", "input lag (s)"] + [g[0] for g in _SUMMARY_GROUPS], rows)
+
+
 def gap_table(ctx: TableContext, model: str, law: str) -> str:
     return clc.closed_loop_markdown(ctx.gap_rows(model, law))
 
@@ -246,6 +278,7 @@ def gap_table(ctx: TableContext, model: str, law: str) -> str:
 TABLES: dict[str, Callable[[TableContext], str]] = {
     "seed-fig6-result": seed_fig6_result,
     "sensitivity": sensitivity_tables,
+    "export-summary": export_summary,
     "identified-in-loop": lambda ctx: loop_table(ctx, "identified-in-loop"),
     "comfort-gain": comfort_gain_table,
     "sim-pzd-in-loop": lambda ctx: loop_table(ctx, "sim-pzd-in-loop"),

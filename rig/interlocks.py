@@ -15,6 +15,9 @@ Checks (all cheap; ``check_sample`` runs on the CAN reader thread for every SAMP
 | BUS_ERROR / READER_DEAD / HEARTBEAT_DEAD | link reports it | ESTOP |
 | AMPLIFIER_LOST / AMPLIFIER_FAULT / VOLTAGE_LIMIT | amplifier link/poll reports it | RAMP_TO_NEUTRAL |
 | LISTENER_ERROR | a sample listener raised | RAMP_TO_NEUTRAL |
+| SETPOINT_STREAM_DEAD | the setpoint streamer died, failed to send or heard no SETPOINT_STATUS | RAMP_TO_NEUTRAL |
+| MONITOR_GAP | a SAMPLE came without its SAMPLE_MONITOR (monitor on) | none: recorded by ``note`` |
+| MONITOR_LOST | MONITOR_LOST_SAMPLES SAMPLEs in a row without it | RAMP_TO_NEUTRAL |
 | rig FAULT frame or new RIG_STATUS fault bit | rig reports a fault | the rig acted itself; HOLD if its action was NONE |
 
 Every reaction also takes the amplifier to 0 V with the output off (done by the owner's ``trip``).
@@ -64,6 +67,8 @@ REACTIONS: dict[str, Reaction] = {
     FaultCode.AMPLIFIER_FAULT: Reaction.RAMP_TO_NEUTRAL,
     FaultCode.VOLTAGE_LIMIT: Reaction.RAMP_TO_NEUTRAL,
     FaultCode.LISTENER_ERROR: Reaction.RAMP_TO_NEUTRAL,
+    FaultCode.SETPOINT_STREAM_DEAD: Reaction.RAMP_TO_NEUTRAL,
+    FaultCode.MONITOR_LOST: Reaction.RAMP_TO_NEUTRAL,
 }
 
 TripCallback = Callable[[Fault, Reaction, "float | None"], None]
@@ -261,6 +266,14 @@ class Interlocks:
         if reaction is None:
             reaction = REACTIONS.get(str(code), Reaction.RAMP_TO_NEUTRAL)
         self._trip(fault, reaction, sample_time_s)
+        return fault
+
+    def note(self, code: str, reason: str, value: float | None = None) -> Fault:
+        """Record a host fault that does not trip and is not latched (a warning: MONITOR_GAP)."""
+        fault = Fault(code=str(code), reason=reason, value=value, source=HOST, time_s=time.time())
+        with self._lock:
+            self.faults.append(fault)
+            self.fault_history.append(fault)
         return fault
 
     @property

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from enum import StrEnum
 
@@ -13,8 +14,10 @@ UNKNOWN_RIG_STATE = "UNKNOWN"
 HOST_FAULT_CODES: tuple[str, ...] = (
     "STROKE_LIMIT", "FORCE_LIMIT", "VELOCITY_LIMIT", "TEMPERATURE_LIMIT", "VOLTAGE_LIMIT", "SUPPLY_PRESSURE_LOW",
     "COUNTER_GAP", "COUNTER_DUPLICATE", "STALE_FEEDBACK", "FRAME_INVALID", "SENSOR_SPIKE", "SENSOR_FROZEN",
-    "BUS_ERROR", "READER_DEAD", "HEARTBEAT_DEAD", "AMPLIFIER_LOST", "AMPLIFIER_FAULT", "LISTENER_ERROR", "ESTOP")
-"""Codes the host's own checks record (``rig/interlocks.py``); they are not on the wire."""
+    "BUS_ERROR", "READER_DEAD", "HEARTBEAT_DEAD", "AMPLIFIER_LOST", "AMPLIFIER_FAULT", "LISTENER_ERROR", "ESTOP",
+    "SETPOINT_STREAM_DEAD", "MONITOR_GAP", "MONITOR_LOST")
+"""Codes the host's own checks record (``rig/interlocks.py``); they are not on the wire. MONITOR_GAP is
+recorded without a trip (a warning, see ``rig/monitor_watch.py``); every other code trips."""
 
 FaultCode = StrEnum("FaultCode", {name: name for name in (
     *HOST_FAULT_CODES, *(name for name in RIG_FAULT_NAMES.values() if name not in HOST_FAULT_CODES),
@@ -32,6 +35,20 @@ class Sample:
     displacement_m: float
     velocity_m_s: float
     force_n: float
+    stack_voltage_v: float = math.nan  # SAMPLE_MONITOR of the same counter; NaN when off or missing
+    stack_current_a: float = math.nan
+    displacement_setpoint_m: float = math.nan  # the reference the servo follows
+
+
+@dataclass(frozen=True, slots=True)
+class SetpointProgress:
+    """Progress of ``Rig.play_setpoints``: the rig's SETPOINT_STATUS and the host's streamer."""
+
+    state: str  # IDLE, FILLING, PLAYING, DONE, FAULT (the rig's setpoint_state)
+    points_total: int
+    points_sent: int
+    points_played: int
+    point_period_s: float
 
 
 @dataclass(frozen=True, slots=True)

@@ -3,7 +3,8 @@
 Threads: the CAN reader (decode + interlock checks + sample listeners), the CAN frame listeners
 (both ``CanLink``), the heartbeat (``rig.drivers.heartbeat``: a child process of its own on buses
 that allow it, else a thread), the ``Supervisor`` (staleness checks and heartbeat feed every 5 ms)
-and the ``AmplifierWorker`` (zeroing on a trip, status poll, the ``VoltageCache``).
+and the ``AmplifierWorker`` (zeroing on a trip, status poll, the ``VoltageCache``); while a reference
+is played, the ``SetpointStreamer`` (``rig.setpoints``) keeps the rig's setpoint buffer filled.
 A trip sends the actuator command at once from the thread that detected it and hands the
 amplifier's 0 V to the worker, so the reader is never blocked on serial I/O.
 """
@@ -18,6 +19,7 @@ from collections.abc import Callable
 from typing import Any
 
 import can
+import numpy as np
 from pzdrig.rig.amplifier_worker import AmplifierWorker
 from pzdrig.rig.config import RigConfig, RigLimits
 from pzdrig.rig.drivers.actuator import ESTOP_SOURCE_HOST, HydraulicActuator, RigFaultFrame, StatusFrame
@@ -28,16 +30,19 @@ from pzdrig.rig.interlocks import Interlocks, Reaction
 from pzdrig.rig.link.can_link import CanLink
 from pzdrig.rig.link.errors import LinkError
 from pzdrig.rig.link.serial_link import SerialLink
+from pzdrig.rig.link_health import link_health
+from pzdrig.rig.monitor_watch import MonitorWatch
 from pzdrig.rig.protocol.amplifier_lines import AmplifierCommandError
 from pzdrig.rig.protocol.dbc import dbc_sha256
 from pzdrig.rig.protocol.enums import RigState
-from pzdrig.rig.records import UNKNOWN_RIG_STATE, Fault, FaultCode, RigStatus, Sample
+from pzdrig.rig.records import UNKNOWN_RIG_STATE, Fault, FaultCode, RigStatus, Sample, SetpointProgress
+from pzdrig.rig.setpoints import SetpointPlayer
 from pzdrig.rig.sine_limits import check_sine
 from pzdrig.rig.supervisor import Supervisor
 from pzdrig.rig.trip import TripReaction
 from pzdrig.rig.voltage_cache import VoltageCache
 
-__all__ = ["Rig", "RigError", "RigFaulted", "Sample", "Fault", "RigStatus"]
+__all__ = ["Rig", "RigError", "RigFaulted", "Sample", "Fault", "RigStatus", "SetpointProgress"]
 
 
 class Rig:
@@ -66,7 +71,12 @@ class Rig:
                                            self._voltages, config.amplifier_poll_period_s, self._closing)
         self._reaction = TripReaction(self.actuator, self._heartbeat, self._amp_worker)
         self._supervisor = Supervisor(self.interlocks, self._link, self._heartbeat, self._closing)
+        self.setpoints = SetpointPlayer(self.actuator, self.interlocks, lambda: self._limits)
+        self._supervisor.watchdogs = [self.setpoints.check]
+        self.monitor_watch = MonitorWatch(self.interlocks, lambda: self._reaction.fault_listeners)
+        self.actuator.on_monitor_gap = self.monitor_watch
         self._sample_rate_hz = config.sample_rate_hz
+        self._monitor = True
         self._amplifier_identity: dict[str, str] = {}
         self.last_sample: Sample | None = None
         self.safe_state_reason = ""
@@ -110,7 +120,7 @@ class Rig:
             raise RigError(str(exc)) from exc
         self._connected = True
         self.interlocks.expect_status(True)
-        self.configure_sampling(self._sample_rate_hz)
+        self.configure_sampling(self._sample_rate_hz, self._monitor)
         self._supervisor.start()
         self._amp_worker.start()
 
@@ -168,10 +178,13 @@ class Rig:
         self.actuator.disable_hydraulics()
         self._heartbeat.host_state = HOST_FAULT if self.interlocks.tripped else HOST_IDLE
 
-    def configure_sampling(self, sample_rate_hz: float) -> None:
-        """SAMPLE stream at 1…5000 Hz (whole Hz); restarts counter and staleness tracking."""
-        self.actuator.configure_sampling(sample_rate_hz, stream_enable=True)
+    def configure_sampling(self, sample_rate_hz: float, monitor: bool = True) -> None:
+        """SAMPLE stream at 1…5000 Hz (whole Hz); ``monitor``: SAMPLE_MONITOR too (stack voltage and
+        current, displacement setpoint in every Sample; 2 frames per sample). Restarts counter and
+        staleness tracking."""
+        self.actuator.configure_sampling(sample_rate_hz, stream_enable=True, monitor_enable=monitor)
         self._sample_rate_hz = sample_rate_hz
+        self._monitor = monitor
         self.interlocks.expect_samples(sample_rate_hz)
 
     def set_voltage(self, voltage_v: float) -> None:
@@ -219,16 +232,8 @@ class Rig:
         return self._link.reader_cpu_time_s
 
     def link_health(self) -> dict[str, Any]:
-        """JSON-able CAN link diagnostics: thread liveness, heartbeat figure, frame counts."""
-        link = self._link
-        heartbeat = self._heartbeat
-        return {"reader_alive": link.reader_alive, "heartbeat_alive": heartbeat.alive,
-                "heartbeat_mode": heartbeat.mode, "heartbeat_pid": heartbeat.pid,
-                "heartbeat_scheduling": heartbeat.scheduling,
-                "heartbeat_period_s": heartbeat.period_s,
-                "heartbeat_max_interval_s": heartbeat.max_interval_s,
-                "frames_received": link.frames_received, "listener_frames_dropped": link.frames_dropped,
-                "channel_info": link.channel_info}
+        """JSON-able CAN link diagnostics (``rig.link_health``): threads, heartbeat, frames, monitor gaps."""
+        return link_health(self._link, self._heartbeat, self.actuator, self.setpoints)
 
     def start_sine(self, amplitude_m: float, frequency_hz: float, offset_m: float = 0.0, cycles: int = 0) -> None:
         """Sine about ``offset_m``; refused (ValueError naming the limit) if the peak stroke or peak
@@ -237,6 +242,22 @@ class Rig:
         self._require_no_faults("start_sine")
         self.actuator.start_sine(amplitude_m, frequency_hz, offset_m, cycles)
         self._heartbeat.host_state = HOST_RUNNING
+
+    def play_setpoints(self, displacement_m: np.ndarray, point_period_s: float) -> None:
+        """Stream a displacement reference (m, one point per ``point_period_s``, >= 2 points) and play it;
+        returns at once. ValueError naming the limit (stroke, step velocity, period); RigFaulted while
+        faults are latched. The rig first ramps to point 0, and holds at the last point at the end."""
+        self._require_no_faults("play_setpoints")
+        self.setpoints.play(displacement_m, point_period_s)
+        self._heartbeat.host_state = HOST_RUNNING
+
+    def setpoint_progress(self) -> SetpointProgress:
+        return self.setpoints.progress()
+
+    def stop_setpoints(self) -> None:
+        """Stop streaming and hold."""
+        self.setpoints.stop()
+        self.hold()
 
     def hold(self) -> None:
         self.actuator.hold()
@@ -247,16 +268,19 @@ class Rig:
         self._heartbeat.host_state = HOST_FAULT if self.interlocks.tripped else HOST_IDLE
 
     def estop(self, reason: str) -> None:
-        """ESTOP frame at once, then amplifier 0 V + output off; records fault ESTOP. Never raises."""
+        """ESTOP frame at once, then streamer stop, amplifier 0 V + output off; records fault ESTOP. Never raises."""
         with contextlib.suppress(Exception):  # the link records BUS_ERROR; go on to the amplifier
             self.actuator.estop(ESTOP_SOURCE_HOST)
+        self.setpoints.stop()
         self._amp_worker.zero()
         with contextlib.suppress(Exception):  # recording the fault must not undo an e-stop already sent
             self.interlocks.report(FaultCode.ESTOP, f"estop requested: {reason}", reaction=Reaction.NONE)
 
     def safe_state(self, reason: str) -> None:
         """Actuator ramp to neutral + amplifier 0 V, output off. Never raises; tries both devices.
-        (No waveform command while the rig reports FAULT/DISABLED: it has stopped by itself.)"""
+        (No waveform command while the rig reports FAULT/DISABLED: it has stopped by itself.) Stops the
+        setpoint streamer first."""
+        self.setpoints.stop()
         try:
             if not self._reaction.rig_already_stopped():
                 self.actuator.ramp_to_neutral()
@@ -285,6 +309,7 @@ class Rig:
             time.sleep(0.002)
         self.amplifier.clear_faults()
         self.interlocks.reset(rig_fault_bits=status.fault_bits)
+        self.monitor_watch.reset()
         self._heartbeat.host_state = HOST_IDLE
 
     # -- state -----------------------------------------------------------------------------------
@@ -323,6 +348,7 @@ class Rig:
             "config": self.config.model_dump(mode="json"),
             "limits": self._limits.model_dump(mode="json"),
             "sample_rate_hz": self._sample_rate_hz,
+            "monitor": self._monitor,
             "dbc_sha256": dbc_sha256(),
             "can_channel_info": self._link.channel_info,
             "amplifier_identity": dict(self._amplifier_identity),
@@ -343,10 +369,11 @@ class Rig:
                              f"call reset_faults() first")
 
     def _on_sample(self, counter: int, host_time_s: float, displacement_m: float, velocity_m_s: float,
-                   force_n: float) -> None:
+                   force_n: float, stack_voltage_v: float, stack_current_a: float, setpoint_m: float) -> None:
         if not self._check_sample(counter, host_time_s, displacement_m, velocity_m_s, force_n):
             return
-        sample = Sample(counter, host_time_s, displacement_m, velocity_m_s, force_n)
+        sample = Sample(counter, host_time_s, displacement_m, velocity_m_s, force_n, stack_voltage_v,
+                        stack_current_a, setpoint_m)
         self.last_sample = sample
         for cb in self._sample_listeners:
             try:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import threading
+from collections.abc import Callable
 
 from pzdrig.rig.drivers.heartbeat import Heartbeat
 from pzdrig.rig.interlocks import Interlocks
@@ -17,8 +18,9 @@ class Supervisor:
     """Thread ``pzdrig-rig-supervisor``: every ``SUPERVISOR_PERIOD_S`` until ``closing`` is set,
     ``Interlocks.check_timeouts()``; while the CAN reader is alive (no feed without one: a heartbeat
     process then stops beating) it feeds the heartbeat its ``host_state`` and reports a heartbeat
-    that stopped as HEARTBEAT_DEAD with its reason (not while ``relinking`` or closing). An
-    exception of its own is recorded as READER_DEAD, never silent."""
+    that stopped as HEARTBEAT_DEAD with its reason (not while ``relinking`` or closing), and runs the
+    ``watchdogs`` (e.g. the setpoint streamer's liveness). An exception of its own is recorded as
+    READER_DEAD, never silent."""
 
     def __init__(self, interlocks: Interlocks, link: CanLink, heartbeat: Heartbeat,
                  closing: threading.Event) -> None:
@@ -29,6 +31,8 @@ class Supervisor:
         self.relinking = False
         """True while the owner restarts link and heartbeat: a stopped heartbeat is expected then."""
         self._thread: threading.Thread | None = None
+        self.watchdogs: list[Callable[[], None]] = []
+        """Called every period on this thread (replace the list, do not mutate it)."""
 
     def start(self) -> None:
         self._thread = threading.Thread(target=self._run, name="pzdrig-rig-supervisor", daemon=True)
@@ -57,6 +61,8 @@ class Supervisor:
         while not closing.wait(SUPERVISOR_PERIOD_S):
             try:
                 interlocks.check_timeouts()
+                for watchdog in self.watchdogs:
+                    watchdog()
                 if link.reader_alive:
                     heartbeat.feed(heartbeat.host_state)
                     if not heartbeat.alive and not (self.relinking or closing.is_set()):

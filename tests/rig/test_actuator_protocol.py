@@ -81,7 +81,7 @@ def test_sample_frames_decode_to_si(actuator, peer, data_hex, expected):
     received: list[tuple] = []
     done = threading.Event()
 
-    def on_sample(counter, host_time_s, displacement_m, velocity_m_s, force_n):
+    def on_sample(counter, host_time_s, displacement_m, velocity_m_s, force_n, *monitor):
         received.append((counter, displacement_m, velocity_m_s, force_n, host_time_s))
         done.set()
 

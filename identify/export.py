@@ -1,8 +1,10 @@
 """Controller export ``pzdrig.controller-model/1``: write it from a fit, read it back for control.
 
 The schema is documented in identify/README.md. ``load_controller_model(path)`` returns a
-``ControllerModel`` with c_min/c_max, the monotone inverse map ``input_for_damping(c)``, the input lag
-and the numba force stepper's coefficients (``identify.kernels.step``).
+``ControllerModel`` with c_min/c_max, the monotone inverse map ``input_for_damping(c)``, the input
+dynamics (lag, rate limit) and the numba force stepper's coefficients (``identify.kernels.step``).
+Exports written before the rate limit existed have no ``input_rate_limit_per_s`` field and
+``coeffs[H.INPUT_RATE_LIMIT_PER_S] = 0`` (none): they load and run as before.
 """
 
 from __future__ import annotations
@@ -84,7 +86,8 @@ def build_export(model: DamperModel, fit_dict: dict, tests: list[PreparedTest], 
                   "values": model.values, "coeffs": model.coeffs().tolist(),
                   "kernel": "identify.kernels.step(state, coeffs, x_m, v_m_s, u, dt_s) -> force_n"},
         "input": {"name": input_name, "unit": input_unit, "min": u_lo, "max": u_hi},
-        "input_lag_s": model.input_lag_s,
+        "input_lag_s": model.input_dynamics()[0],
+        "input_rate_limit_per_s": model.input_dynamics()[1],
         "input_lag_identified": input_lag is not None,
         "input_lag_fit": input_lag.to_dict() if input_lag is not None else None,
         "reference_condition": ref,
@@ -125,6 +128,7 @@ class ControllerModel:
     map_input: np.ndarray
     map_damping: np.ndarray
     document: dict
+    input_rate_limit_per_s: float = 0.0  # max |du_eff/dt| inside the kernel (input units/s); 0 = none
 
     def input_for_damping(self, c: float) -> float:
         """Control input U that gives equivalent damping c (N*s/m); c is clamped to [c_min, c_max]."""
@@ -133,7 +137,8 @@ class ControllerModel:
         return float(np.interp(c, self.map_damping[order], self.map_input[order]))
 
     def make_state(self) -> np.ndarray:
-        return kernels.make_state()
+        """A fresh state for ``kernels.step`` with this model's coefficients (its declared size)."""
+        return kernels.make_state(self.name)
 
     def force_trace(self, time_s: np.ndarray, x_m: np.ndarray, v_m_s: np.ndarray, u: np.ndarray) -> np.ndarray:
         out = np.empty(len(time_s))
@@ -152,7 +157,8 @@ def controller_model_from_dict(doc: dict, source: str = "<dict>") -> ControllerM
             c_min=float(doc["c_min_n_s_per_m"]), c_max=float(doc["c_max_n_s_per_m"]),
             u_at_c_min=float(doc["u_at_c_min"]), u_at_c_max=float(doc["u_at_c_max"]),
             input_lag_s=float(doc["input_lag_s"]), map_input=np.asarray(inv["input"], float),
-            map_damping=np.asarray(inv["c_eq_n_s_per_m"], float), document=doc)
+            map_damping=np.asarray(inv["c_eq_n_s_per_m"], float), document=doc,
+            input_rate_limit_per_s=float(doc.get("input_rate_limit_per_s", 0.0)))
     except KeyError as exc:
         raise ModelFileError(f"{source}: missing field {exc}") from None
 
@@ -173,6 +179,7 @@ def model_from_export(doc: dict) -> DamperModel:
 
     m = doc["model"]
     model = DamperModel.create(m["name"], Scales(1.0, 1.0, 1.0), m["levels"], dependence=m["dependence"],
-                               fixed=m["fixed"], input_lag_s=doc["input_lag_s"])
+                               fixed=m["fixed"], input_lag_s=doc["input_lag_s"],
+                               input_rate_limit_per_s=float(doc.get("input_rate_limit_per_s", 0.0)))
     model.values = {k: float(v) for k, v in m["values"].items()}
     return model

@@ -1,27 +1,78 @@
 """numba-compiled force kernels for every model, one step at a time (``step``) or over whole records.
 
-``step(state, coeffs, x_m, v_m_s, u, dt_s) -> force_n``: the layouts of ``coeffs`` and ``state`` are in
-``identify.kernel_layout`` (``param``, ``make_state``), the hysteretic variable z in
-``identify.kernel_hysteresis`` and spencer-scaled's amplitude tracker in ``identify.kernel_amplitudes``;
-their public names are importable from here too. For n = 1 and 2 the z update is the exact flow over the
-displacement increment (tanh/tan), otherwise backward Euler; the Spencer y branch is the trapezoidal
-rule (A-stable).
+``step(state, coeffs, x_m, v_m_s, u, dt_s) -> force_n`` keeps the state slots every model has
+(``identify.model_decl.COMMON_STATE``), applies the input dynamics (``input_dynamics``: lag, then rate
+limit) and calls the model's kernel, declared with the model (``identify.model_registry``). The layouts
+of ``coeffs`` are in ``identify.kernel_layout`` and ``identify.model_decl``; the hysteretic variable z
+in ``identify.kernel_hysteresis`` and spencer-scaled's amplitude tracker in
+``identify.kernel_amplitudes``; their public names are importable from here too.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from pzdrig.identify.kernel_amplitudes import REVERSAL_FRACTION, track_amplitudes
+from pzdrig.identify.kernel_amplitudes import REVERSAL_FRACTION, TRACK, track_amplitudes
 from pzdrig.identify.kernel_hysteresis import z_flow1, z_flow2, z_step, z_update
-from pzdrig.identify.kernel_layout import BLOCK, HEADER, MAX_KNOTS, MODEL_IDS, STATE_SIZE, make_state, param
+from pzdrig.identify.kernel_layout import BLOCK, HEADER, MAX_KNOTS, param
+from pzdrig.identify.model_decl import COMMON_STATE, H, S
+from pzdrig.identify.model_registry import DECLARATIONS, MODEL_IDS, STATE_SIZE, declaration
+from pzdrig.identify.models_basic import (
+    BINGHAM_DECL,
+    BOUC_WEN_DECL,
+    TANH_DECL,
+    VISCOUS_DECL,
+    bingham_force,
+    bouc_wen_force,
+    tanh_force,
+    viscous_force,
+)
+from pzdrig.identify.models_spencer import (
+    SPENCER_DECL,
+    SPENCER_SCALED_DECL,
+    spencer_force,
+    spencer_scaled_force,
+)
 
 from pzdrig.numba_cache import cached_njit
 
 __all__ = [
-    "BLOCK", "HEADER", "MAX_KNOTS", "MODEL_IDS", "PREFIX_SUBSTEP_FACTOR", "REVERSAL_FRACTION", "STATE_SIZE",
-    "make_state", "param", "simulate_records", "simulate_window", "step", "track_amplitudes", "z_flow1",
-    "z_flow2", "z_step", "z_update",
+    "BLOCK", "HEADER", "H", "MAX_KNOTS", "MODEL_IDS", "PREFIX_SUBSTEP_FACTOR", "REVERSAL_FRACTION", "S",
+    "STATE_SIZE", "TRACK", "input_dynamics", "make_state", "param", "simulate_records", "simulate_window",
+    "step", "track_amplitudes", "z_flow1", "z_flow2", "z_step", "z_update",
 ]
+
+N_COMMON = len(COMMON_STATE)
+# INIT_WITH_X[model id, slot]: the slot starts at the first displacement (else 0)
+INIT_WITH_X = np.zeros((len(DECLARATIONS), STATE_SIZE), dtype=np.bool_)
+for _d in DECLARATIONS:
+    for _i, _slot in enumerate(_d.state):
+        INIT_WITH_X[_d.model_id, N_COMMON + _i] = _slot.init == "x"
+# the dispatch in step (ints: compile-time constants)
+VISCOUS_ID, BINGHAM_ID, TANH_ID, BOUC_WEN_ID = (d.model_id for d in (VISCOUS_DECL, BINGHAM_DECL, TANH_DECL,
+                                                                     BOUC_WEN_DECL))
+SPENCER_ID, SPENCER_SCALED_ID = SPENCER_DECL.model_id, SPENCER_SCALED_DECL.model_id
+
+
+def make_state(model: str | None = None) -> np.ndarray:
+    """A fresh state vector for ``step`` (all zeros: the first call initialises it), sized for
+    ``model`` (its declared slots), or for any model when None."""
+    return np.zeros(STATE_SIZE if model is None else declaration(model).state_size)
+
+
+@cached_njit(inline="always")
+def input_dynamics(u_eff, u, tau_s, rate_limit, dt_s):
+    """The effective input after a step of dt_s: first-order lag tau_s towards u (none if 0), then the
+    change limited to rate_limit x dt_s (none if 0). With dt_s = 0 the lag passes u through."""
+    target = u
+    if tau_s > 0.0 and dt_s > 0.0:
+        target = u_eff + (u - u_eff) * (1.0 - np.exp(-dt_s / tau_s))
+    if rate_limit > 0.0 and dt_s > 0.0:
+        limit = rate_limit * dt_s
+        if target > u_eff + limit:
+            return u_eff + limit
+        if target < u_eff - limit:
+            return u_eff - limit
+    return target
 
 
 @cached_njit
@@ -30,146 +81,35 @@ def step(state, coeffs, x_m, v_m_s, u, dt_s):
 
     The first call on a fresh state only initialises it (no history) and returns the force there.
     """
-    model = int(coeffs[0])
-    tau = coeffs[2]
-    if state[0] == 0.0:
-        state[0] = 1.0
-        state[1] = x_m
-        state[2] = v_m_s
-        state[3] = u
-        state[4] = x_m
-        state[5] = 0.0
-        state[6:] = 0.0
-        state[11] = x_m
+    model = int(coeffs[H.MODEL_ID])
+    if state[S.INITIALISED] == 0.0:
+        state[S.INITIALISED] = 1.0
+        state[S.X_PREV] = x_m
+        state[S.V_PREV] = v_m_s
+        state[S.U_EFF] = u
+        for k in range(N_COMMON, min(len(state), STATE_SIZE)):
+            state[k] = x_m if INIT_WITH_X[model, k] else 0.0
         dt_s = 0.0
-    x0 = state[1]
-    v0 = state[2]
-    y = state[4]
-    z = state[5]
-    u_eff = state[3]
-    if tau > 0.0 and dt_s > 0.0:
-        u_eff += (u - u_eff) * (1.0 - np.exp(-dt_s / tau))
+    x0 = state[S.X_PREV]
+    v0 = state[S.V_PREV]
+    u_eff = input_dynamics(state[S.U_EFF], u, coeffs[H.INPUT_LAG_S], coeffs[H.INPUT_RATE_LIMIT_PER_S], dt_s)
+    if model == VISCOUS_ID:
+        force = viscous_force(state, coeffs, x0, v0, x_m, v_m_s, u_eff, dt_s)
+    elif model == BINGHAM_ID:
+        force = bingham_force(state, coeffs, x0, v0, x_m, v_m_s, u_eff, dt_s)
+    elif model == TANH_ID:
+        force = tanh_force(state, coeffs, x0, v0, x_m, v_m_s, u_eff, dt_s)
+    elif model == BOUC_WEN_ID:
+        force = bouc_wen_force(state, coeffs, x0, v0, x_m, v_m_s, u_eff, dt_s)
+    elif model == SPENCER_ID:
+        force = spencer_force(state, coeffs, x0, v0, x_m, v_m_s, u_eff, dt_s)
+    elif model == SPENCER_SCALED_ID:
+        force = spencer_scaled_force(state, coeffs, x0, v0, x_m, v_m_s, u_eff, dt_s)
     else:
-        u_eff = u
-    dx = x_m - x0
-    force = 0.0
-    if model == 0:
-        force = param(coeffs, 0, u_eff) * v_m_s + param(coeffs, 1, u_eff)
-    elif model == 1:
-        sgn = 1.0 if v_m_s > 0.0 else (-1.0 if v_m_s < 0.0 else 0.0)
-        force = param(coeffs, 0, u_eff) * sgn + param(coeffs, 1, u_eff) * v_m_s + param(coeffs, 2, u_eff)
-    elif model == 2:
-        sgn = 1.0 if x_m > 0.0 else (-1.0 if x_m < 0.0 else 0.0)
-        force = (param(coeffs, 0, u_eff) * v_m_s + param(coeffs, 1, u_eff) * x_m
-                 + param(coeffs, 2, u_eff) * np.tanh(param(coeffs, 3, u_eff) * v_m_s
-                                                     + param(coeffs, 4, u_eff) * sgn)
-                 + param(coeffs, 5, u_eff))
-    elif model == 3:
-        big_a = param(coeffs, 3, u_eff)
-        gfrac = param(coeffs, 4, u_eff)
-        n = param(coeffs, 5, u_eff)
-        nsub = 1
-        if n != 2.0 and n != 1.0:
-            ref = coeffs[5] if coeffs[5] > 0.0 else big_a
-            nsub = min(1 + int(abs(dx) * ref / coeffs[3]), int(coeffs[4]))
-        for _j in range(nsub):
-            z, _dz = z_step(z, dx / nsub, big_a, gfrac, n)
-        force = (param(coeffs, 0, u_eff) * v_m_s + param(coeffs, 1, u_eff) * x_m
-                 + param(coeffs, 2, u_eff) * z + param(coeffs, 6, u_eff))
-    else:
-        alpha = param(coeffs, 0, u_eff)
-        c0 = param(coeffs, 1, u_eff)
-        k0 = param(coeffs, 2, u_eff)
-        c1 = param(coeffs, 3, u_eff)
-        k1 = param(coeffs, 4, u_eff)
-        big_a = param(coeffs, 5, u_eff)
-        gfrac = param(coeffs, 6, u_eff)
-        n = param(coeffs, 7, u_eff)
-        f0 = param(coeffs, 8, u_eff)
-        if model == 5:
-            # spencer-scaled: parameters scale with the running stroke amplitude X and velocity amplitude V
-            # of the last half-cycle (see track_amplitudes); the current |x|, |v| cover the first stroke
-            track_amplitudes(state, x_m, v_m_s)
-            amp = max(state[6], abs(x_m), 1e-9)
-            v_amp = max(state[7], abs(v_m_s), 1e-9)
-            v_rel = param(coeffs, 11, u_eff) / v_amp
-            c_unscaled = c0 + c1
-            c1 *= v_rel ** param(coeffs, 9, u_eff)
-            c0 *= v_rel ** param(coeffs, 14, u_eff)
-            x_rel = param(coeffs, 12, u_eff) / amp
-            # direction-dependent pre-yield slope (the two chambers differ): A (1 + a_dir d), d = +-1 the
-            # direction of travel from the tracker (robust to velocity noise around a reversal)
-            travel = state[10]
-            a_dir_scale = 1.0
-            if travel != 0.0:
-                a_dir_scale = 1.0 + param(coeffs, 20, u_eff) * (1.0 if travel > 0.0 else -1.0)
-            alpha_a_scale = v_rel ** param(coeffs, 13, u_eff) * x_rel ** param(coeffs, 10, u_eff) * a_dir_scale
-            alpha *= v_rel ** param(coeffs, 13, u_eff)
-            big_a *= x_rel ** param(coeffs, 10, u_eff) * a_dir_scale
-            k_scale = x_rel ** param(coeffs, 15, u_eff)
-            k0 *= k_scale
-            k1 *= k_scale
-            # a frozen rate (coeffs[5], fitting) is for X = x_ref, V = v_ref: scale it to this motion
-            rate_scale = max(alpha_a_scale, k_scale) * c_unscaled / (c0 + c1)
-        else:
-            rate_scale = 1.0
-            x_rel = 1.0
-        csum = c0 + c1
-        # sub-steps keep h * (k0 + alpha A) / (c0 + c1) (the y-branch rate) below the criterion
-        rate = coeffs[5] * rate_scale if coeffs[5] > 0.0 else (k0 + alpha * big_a) / csum
-        nsub = min(1 + int(dt_s * rate / coeffs[3]), int(coeffs[4]))
-        if n != 2.0 and n != 1.0:
-            nsub = min(max(nsub, 1 + int(abs(dx) * big_a / coeffs[3])), int(coeffs[4]))
-        h = dt_s / nsub
-        for j in range(1, nsub + 1):
-            w = j / nsub
-            xa = x0 + dx * (j - 1) / nsub
-            va = v0 + (v_m_s - v0) * (j - 1) / nsub
-            xs = x0 + dx * w
-            vs = v0 + (v_m_s - v0) * w
-            ds_x = dx / nsub
-            # trapezoidal rule in y with the exact z map:
-            # y1 = y0 + h/2 (f(y0, z0, xa, va) + f(y1, z1, xs, vs)),  f = (alpha z + c0 v + k0 (x - y)) / csum
-            y0 = y
-            f_a = (alpha * z + c0 * va + k0 * (xa - y0)) / csum
-            y1 = y0 + h * f_a
-            z1 = z
-            for _it in range(6):
-                z1, dz_dds = z_step(z, ds_x - (y1 - y0), big_a, gfrac, n)
-                r = y1 - y0 - 0.5 * h * (f_a + (alpha * z1 + c0 * vs + k0 * (xs - y1)) / csum)
-                dr = 1.0 + 0.5 * h * (k0 + alpha * dz_dds) / csum
-                y_new = y1 - r / dr
-                if abs(y_new - y1) < 1e-14:
-                    y1 = y_new
-                    break
-                y1 = y_new
-            z1, _dz = z_step(z, ds_x - (y1 - y0), big_a, gfrac, n)
-            y = y1
-            z = z1
-        ydot = (alpha * z + c0 * v_m_s + k0 * (x_m - y)) / csum
-        force = c1 * ydot + k1 * x_m + f0
-        if model == 5:
-            # position-dependent force scale along the stroke, different on the two branches (z = +-1):
-            # c1 ydot (1 - (kappa_x + kappa_z z) x (x_ref / X)^q_kappa)
-            tilt = (param(coeffs, 17, u_eff) + param(coeffs, 18, u_eff) * z) * x_m
-            force -= c1 * ydot * tilt * x_rel ** param(coeffs, 19, u_eff)
-            # force lag (first order, time constant tau_f(u)): exact for a force linear over the step
-            raw = force
-            tau_f = param(coeffs, 16, u_eff)
-            if tau_f > 0.0 and dt_s > 0.0:
-                e = np.exp(-dt_s / tau_f)
-                force = (e * state[8] + (1.0 - e) * state[9]
-                         + (raw - state[9]) * (1.0 - tau_f / dt_s * (1.0 - e)))
-            state[8] = force
-            state[9] = raw
-            # inertia of the fluid and moving parts: m_eff dv/dt (finite difference over the step)
-            if dt_s > 0.0:
-                force += param(coeffs, 21, u_eff) * (v_m_s - v0) / dt_s
-    state[1] = x_m
-    state[2] = v_m_s
-    state[3] = u_eff
-    state[4] = y
-    state[5] = z
+        force = np.nan
+    state[S.X_PREV] = x_m
+    state[S.V_PREV] = v_m_s
+    state[S.U_EFF] = u_eff
     return force
 
 
@@ -195,7 +135,7 @@ def simulate_window(coeffs, time_s, x_m, v_m_s, u, n_prefix, out):
     the exact z flow stay stable with long steps and the slow state (Spencer's y relaxes over
     (c0 + c1)/k0) is followed; the fast transients that coarse steps leave die out in the warm-up cycle."""
     coarse = coeffs.copy()
-    coarse[3] *= PREFIX_SUBSTEP_FACTOR
+    coarse[H.SUBSTEP_CRITERION] *= PREFIX_SUBSTEP_FACTOR
     state = np.zeros(STATE_SIZE)
     for i in range(len(time_s)):
         dt = time_s[i] - time_s[i - 1] if i > 0 else 0.0

@@ -9,7 +9,11 @@ base parameter depends on the control input u in one of four ways (``DEPENDENCE_
 - ``piecewise``: one value at each tested level, linear in between, clamped outside.
 
 Fit parameters are these knot values, so each has the physical bounds of its base parameter.
-``DamperModel.simulate(t, x, v, u)`` runs the numba kernel (``identify.kernels``).
+``DamperModel.simulate(t, x, v, u)`` runs the numba kernel (``identify.kernels``). The models are
+declared once (``identify.model_decl``, ``identify.model_registry``): names, units, bounds, defaults
+and dependence of their parameters, fixed defaults, state slots and kernel; everything here derives
+from those declarations. The input dynamics (lag ``input_lag_s``, rate limit ``input_rate_limit_per_s``)
+are model attributes, fit variables too when named in ``free_inputs``.
 
 Models (SI; z is the normalised hysteretic variable, |z| <= 1, with Spencer's beta = (1-g) A,
 gamma = g A, so that beta + gamma = A):
@@ -43,18 +47,19 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 from pzdrig.identify import kernels
+from pzdrig.identify.model_decl import INPUT_PARAMS, ModelDecl, ParamDecl, Scales, bound_value
+from pzdrig.identify.model_registry import DECLARATIONS, MODEL_NAMES, declaration
+
+__all__ = ["DEFAULT_FIXED", "DEPENDENCE_KINDS", "MODEL_NAMES", "REFERENCE_AMPLITUDES", "DamperModel", "FreeParam",
+           "ParamSpec", "Scales", "base_params", "default_dependence"]
 
 DEPENDENCE_KINDS = ("constant", "linear", "quadratic", "piecewise")
-MODEL_NAMES = ("viscous", "bingham", "tanh", "bouc-wen", "spencer", "spencer-scaled")
 
-
-# fixed parameters when none are given (spencer-scaled: the self-similar scaling, see base_params)
-DEFAULT_FIXED = {"bouc-wen": {"n": 1.0}, "spencer": {"n": 1.0},
-                 "spencer-scaled": {"n": 2.0, "q_A": 1.0, "p_c0": 1.0, "q_k": 0.0, "q_kappa": 0.0, "m_eff": 0.0}}
-
+# fixed parameters when none are given (from the declarations; spencer-scaled: the self-similar scaling)
+DEFAULT_FIXED = {d.name: d.default_fixed() for d in DECLARATIONS if d.default_fixed()}
 
 # spencer-scaled: alpha, c0, c1, A, k0, k1 are the values at stroke X = x_ref and velocity amplitude V = v_ref
-REFERENCE_AMPLITUDES = {"x_ref": 0.01, "v_ref": 0.1}
+REFERENCE_AMPLITUDES = {k: v for d in DECLARATIONS for k, v in d.conventions.items()}
 
 
 @dataclass(frozen=True)
@@ -70,70 +75,15 @@ class ParamSpec:
     description: str = ""
 
 
-@dataclass(frozen=True)
-class Scales:
-    """Data scales that set the default bounds: max |F| (N), max |v| (m/s), max |x| (m)."""
-
-    force_n: float
-    velocity_m_s: float
-    displacement_m: float
+def param_spec(p: ParamDecl, s: Scales) -> ParamSpec:
+    """A declared parameter with its bounds and default for the data scales ``s``."""
+    return ParamSpec(p.name, p.unit, bound_value(p.lo, s), bound_value(p.hi, s), bound_value(p.default, s),
+                     p.log, p.description)
 
 
 def base_params(model: str, s: Scales) -> list[ParamSpec]:
     """The base parameters of ``model`` with bounds scaled to the data."""
-    f, v, x = s.force_n, s.velocity_m_s, s.displacement_m
-    c_ref = f / v
-    f0 = ParamSpec("f0", "N", -0.3 * f, 0.3 * f, 0.0, False, "force offset")
-    if model == "viscous":
-        return [ParamSpec("c", "N*s/m", 1e-3 * c_ref, 20 * c_ref, c_ref, True, "viscous damping"), f0]
-    if model == "bingham":
-        return [ParamSpec("fc", "N", 0.0, 2 * f, 0.5 * f, False, "yield (friction) force"),
-                ParamSpec("c0", "N*s/m", 1e-3 * c_ref, 20 * c_ref, 0.5 * c_ref, True, "post-yield damping"),
-                f0]
-    if model == "tanh":
-        return [ParamSpec("c", "N*s/m", 1e-3 * c_ref, 20 * c_ref, 0.3 * c_ref, True, "viscous damping"),
-                ParamSpec("k", "N/m", -2 * f / x, 2 * f / x, 0.0, False, "stiffness"),
-                ParamSpec("alpha", "N", 0.0, 2 * f, 0.5 * f, False, "hysteretic force scale"),
-                ParamSpec("beta", "s/m", 0.3 / v, 3e3 / v, 30 / v, True, "velocity scale of tanh"),
-                ParamSpec("delta", "1", -3.0, 3.0, 0.0, False, "displacement-sign shift of tanh"),
-                f0]
-    hyst = [ParamSpec("A", "1/m", 1.0 / x, 1e4 / x, 100.0 / x, True, "pre-yield slope of z (1/yield disp.)"),
-            ParamSpec("gamma_frac", "1", 0.0, 10.0, 0.5, False, "gamma/(beta+gamma)"),
-            ParamSpec("n", "1", 1.0, 4.0, 2.0, False, "Bouc-Wen exponent")]
-    if model == "bouc-wen":
-        return [ParamSpec("c0", "N*s/m", 1e-3 * c_ref, 20 * c_ref, 0.3 * c_ref, True, "viscous damping"),
-                ParamSpec("k0", "N/m", 0.0, 2 * f / x, 0.01 * f / x, False, "stiffness (>= 0: a negative one "
-                          "destabilises the closed loop)"),
-                ParamSpec("alpha", "N", 0.0, 2 * f, 0.5 * f, False, "hysteretic force scale"),
-                *hyst, f0]
-    if model in ("spencer", "spencer-scaled"):
-        out = [ParamSpec("alpha", "N", 0.0, 3 * f, 0.5 * f, False, "hysteretic force scale"),
-               ParamSpec("c0", "N*s/m", 1e-3 * c_ref, 20 * c_ref, 0.3 * c_ref, True, "high-velocity damping"),
-               ParamSpec("k0", "N/m", 0.0, 2 * f / x, 0.01 * f / x, False, "stiffness in the y branch"),
-               ParamSpec("c1", "N*s/m", 1e-2 * c_ref, 1e3 * c_ref, 10 * c_ref, True, "low-velocity roll-off damping"),
-               ParamSpec("k1", "N/m", 0.0, 2 * f / x, 0.01 * f / x, False, "accumulator stiffness (>= 0)"),
-               *hyst, f0]
-        if model == "spencer-scaled":
-            out += [ParamSpec("p_c1", "1", 0.0, 2.0, 1.0, False, "exponent: c1 ~ (v_ref / V)^p_c1"),
-                    ParamSpec("q_A", "1", 0.0, 2.0, 0.0, False, "exponent: A ~ (x_ref / X)^q_A"),
-                    ParamSpec("v_ref", "m/s", 1e-3 * v, 10 * v, v, True, "reference velocity amplitude"),
-                    ParamSpec("x_ref", "m", 1e-3 * x, 10 * x, x, True, "reference stroke amplitude"),
-                    ParamSpec("p_alpha", "1", -1.0, 1.0, 0.0, False, "exponent: alpha ~ (v_ref / V)^p_alpha"),
-                    ParamSpec("p_c0", "1", -1.0, 2.0, 0.0, False, "exponent: c0 ~ (v_ref / V)^p_c0"),
-                    ParamSpec("q_k", "1", 0.0, 2.0, 0.0, False, "exponent: k0, k1 ~ (x_ref / X)^q_k"),
-                    ParamSpec("tau_f", "s", 0.0, 0.05, 0.002, False, "force lag time constant (first order)"),
-                    ParamSpec("kappa_x", "1/m", -0.5 / x, 0.5 / x, 0.0, False,
-                              "force tilt along the stroke: force x (1 - (kappa_x + kappa_z z) x)"),
-                    ParamSpec("kappa_z", "1/m", -0.5 / x, 0.5 / x, 0.0, False,
-                              "branch-dependent part of the tilt (z = +1 rising, -1 falling branch)"),
-                    ParamSpec("q_kappa", "1", 0.0, 1.0, 0.0, False,
-                              "exponent: tilt ~ (x_ref / X)^q_kappa (1: the tilt scales with the stroke)"),
-                    ParamSpec("a_dir", "1", -0.8, 0.8, 0.0, False,
-                              "direction asymmetry of A: A (1 + a_dir) rising, A (1 - a_dir) falling stroke"),
-                    ParamSpec("m_eff", "kg", -2 * f * x / v ** 2, 2 * f * x / v ** 2, 0.0, False,
-                              "effective mass (fluid in the bypass, moving parts): m_eff dv/dt")]
-        return out
-    raise ValueError(f"unknown model '{model}' (choose from {MODEL_NAMES})")
+    return [param_spec(p, s) for p in declaration(model).params]
 
 
 def default_dependence(model: str, n_levels: int) -> dict[str, str]:
@@ -141,10 +91,7 @@ def default_dependence(model: str, n_levels: int) -> dict[str, str]:
     kind = "constant" if n_levels < 2 else ("linear" if n_levels == 2 else "piecewise")
     if n_levels > kernels.MAX_KNOTS:
         kind = "quadratic"
-    varying = {"viscous": ("c", "f0"), "bingham": ("fc", "c0", "f0"), "tanh": ("c", "alpha", "k", "f0"),
-               "bouc-wen": ("c0", "alpha", "k0", "f0"), "spencer": ("alpha", "c0", "c1", "f0"),
-               "spencer-scaled": ("alpha", "c0", "c1", "f0", "tau_f")}[model]
-    return {name: kind for name in varying}
+    return {name: kind for name in declaration(model).varying()}
 
 
 @dataclass(frozen=True)
@@ -171,12 +118,26 @@ class DamperModel:
     substep_criterion: float = 0.5
     max_substeps: int = 200
     substep_rate_ref: float = 0.0  # > 0: fixed sub-step rate reference (smooth residuals while fitting)
+    input_rate_limit_per_s: float = 0.0  # max |du_eff/dt| (input units/s); 0 = none
+    free_inputs: tuple[str, ...] = ()  # input dynamics fitted with the rest ("input_lag_s", ...)
+    input_specs: tuple[ParamSpec, ...] = ()  # their bounds (from model_decl.INPUT_PARAMS)
 
     @classmethod
     def create(cls, name: str, scales: Scales, levels: list[float], dependence: dict[str, str] | None = None,
-               fixed: dict[str, float] | None = None, input_lag_s: float = 0.0) -> DamperModel:
+               fixed: dict[str, float] | None = None, input_lag_s: float = 0.0,
+               input_rate_limit_per_s: float = 0.0, free_inputs: tuple[str, ...] = ()) -> DamperModel:
+        """A model with default values; ``free_inputs`` names the input dynamics parameters
+        (``input_lag_s``, ``input_rate_limit_per_s``) that are fit variables, the others keep the values given."""
+        decl: ModelDecl = declaration(name)
         specs = base_params(name, scales)
         levels = sorted({float(u) for u in levels})
+        unknown = set(free_inputs) - {p.name for p in INPUT_PARAMS}
+        if unknown:
+            raise ValueError(f"free_inputs {sorted(unknown)} are not input dynamics parameters "
+                             f"({[p.name for p in INPUT_PARAMS]})")
+        span = levels[-1] - levels[0] if levels[-1] > levels[0] else 1.0
+        input_scales = replace(scales, input_span=span)
+        input_specs = tuple(param_spec(p, input_scales) for p in INPUT_PARAMS)
         dep = default_dependence(name, len(levels)) if dependence is None else dict(dependence)
         names = {s.name for s in specs}
         for key, kind in dep.items():
@@ -187,9 +148,10 @@ class DamperModel:
         if fixed is None:
             fixed = dict(DEFAULT_FIXED.get(name, {}))
         # reference amplitudes are conventions, not fit variables (fixed so that values compare across data)
-        fixed = {**{k: v for k, v in REFERENCE_AMPLITUDES.items() if k in names}, **fixed}
+        fixed = {**decl.conventions, **fixed}
         model = cls(name=name, specs=specs, levels=levels, dependence=dep, fixed=dict(fixed),
-                    input_lag_s=input_lag_s)
+                    input_lag_s=input_lag_s, input_rate_limit_per_s=input_rate_limit_per_s,
+                    free_inputs=tuple(free_inputs), input_specs=input_specs)
         model.values = {p.name: p.spec.default for p in model.free_params()}
         return model
 
@@ -217,10 +179,23 @@ class DamperModel:
                 out.append(FreeParam(spec.name, spec.name, None, spec))
             for knot in knots:
                 out.append(FreeParam(f"{spec.name}[u={knot:g}]", spec.name, knot, spec))
+        for spec in self.input_specs:
+            if spec.name in self.free_inputs:
+                out.append(FreeParam(spec.name, spec.name, None, spec))
         return out
 
+    def input_dynamics(self, values: dict[str, float] | None = None) -> tuple[float, float]:
+        """(input lag tau in s, input rate limit in input units/s): from ``values`` for the free ones."""
+        vals = self.values if values is None else values
+        lag = vals["input_lag_s"] if "input_lag_s" in self.free_inputs else self.input_lag_s
+        rate = (vals["input_rate_limit_per_s"] if "input_rate_limit_per_s" in self.free_inputs
+                else self.input_rate_limit_per_s)
+        return float(lag), float(rate)
+
     def with_values(self, values: dict[str, float]) -> DamperModel:
-        return replace(self, values=dict(values))
+        """A copy with these fit values (free input dynamics parameters also set the attributes)."""
+        lag, rate = self.input_dynamics(values)
+        return replace(self, values=dict(values), input_lag_s=lag, input_rate_limit_per_s=rate)
 
     def base_value(self, base: str, u: float) -> float:
         """Value of a base parameter at input u (python-side, same rule as the kernel)."""
@@ -232,12 +207,13 @@ class DamperModel:
         """The kernel coefficient vector (see identify.kernels)."""
         vals = self.values if values is None else values
         out = np.zeros(kernels.HEADER + kernels.BLOCK * len(self.specs))
-        out[0] = kernels.MODEL_IDS[self.name]
-        out[1] = len(self.specs)
-        out[2] = self.input_lag_s
-        out[3] = self.substep_criterion
-        out[4] = self.max_substeps
-        out[5] = self.substep_rate_ref
+        h = kernels.H
+        out[h.MODEL_ID] = kernels.MODEL_IDS[self.name]
+        out[h.N_PARAMS] = len(self.specs)
+        out[h.INPUT_LAG_S], out[h.INPUT_RATE_LIMIT_PER_S] = self.input_dynamics(vals)
+        out[h.SUBSTEP_CRITERION] = self.substep_criterion
+        out[h.MAX_SUBSTEPS] = self.max_substeps
+        out[h.FROZEN_RATE] = self.substep_rate_ref
         for i, spec in enumerate(self.specs):
             b = kernels.HEADER + kernels.BLOCK * i
             vo = b + 2 + kernels.MAX_KNOTS
@@ -272,7 +248,7 @@ class DamperModel:
 
     def describe(self) -> dict:
         return {"model": self.name, "levels": self.levels, "dependence": self.dependence, "fixed": self.fixed,
-                "input_lag_s": self.input_lag_s,
+                "input_lag_s": self.input_lag_s, "input_rate_limit_per_s": self.input_rate_limit_per_s,
                 "parameters": [{"name": p.name, "base": p.base, "knot_u": p.knot, "unit": p.spec.unit,
                                 "lo": p.spec.lo, "hi": p.spec.hi, "value": self.values.get(p.name)}
                                for p in self.free_params()]}

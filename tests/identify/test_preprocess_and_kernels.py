@@ -9,6 +9,7 @@ from pzdrig.identify import kernels
 from pzdrig.identify.dataset import TestRecord
 from pzdrig.identify.metrics import metrics_for_test
 from pzdrig.identify.models import DamperModel
+from pzdrig.identify.models_spencer import SPENCER_SCALED_STATE
 from pzdrig.identify.preprocess import prepare
 from pzdrig.identify.summary import summarise_test
 
@@ -165,12 +166,14 @@ def test_amplitude_tracker_gives_stroke_and_velocity_amplitude_despite_noise():
         t, x, v = sine(amp, freq, cycles=3, points_per_cycle=2000)
         x = x + 0.003 + 2e-6 * rng.standard_normal(len(t))  # offset + 2 um noise (chatters at reversals)
         v_noisy = v + 0.01 * amp * 2 * np.pi * freq * rng.standard_normal(len(t))
-        state = kernels.make_state()
+        state = kernels.make_state("spencer-scaled")
+        base = SPENCER_SCALED_STATE.AMP_X  # the tracker's slots in spencer-scaled's state
         reversals = 0
         for i in range(len(t)):
-            before = state[10]
-            kernels.track_amplitudes(state, x[i], v_noisy[i])
-            reversals += before != 0.0 and np.sign(state[10]) != np.sign(before)
+            before = state[base + kernels.TRACK.DIRECTION]
+            kernels.track_amplitudes(state, base, x[i], v_noisy[i])
+            after = state[base + kernels.TRACK.DIRECTION]
+            reversals += before != 0.0 and np.sign(after) != np.sign(before)
         assert reversals == 6  # 3 cycles from mid-stroke: 6 reversals, no extra ones from the noise
-        assert state[6] == pytest.approx(amp, rel=2e-3)
-        assert state[7] == pytest.approx(amp * 2 * np.pi * freq, rel=0.04)
+        assert state[base + kernels.TRACK.AMP_X] == pytest.approx(amp, rel=2e-3)
+        assert state[base + kernels.TRACK.AMP_V] == pytest.approx(amp * 2 * np.pi * freq, rel=0.04)

@@ -1,7 +1,8 @@
 """Exports of a run's samples: CSV (streamed per segment), Parquet, MDF4 (asammdf); loop summaries.
 
 Exported columns (SI, unit in the name): time_s, displacement_m, velocity_m_s, force_n, voltage_v,
-damper_temperature_c, step.
+damper_temperature_c, step, stack_voltage_v, stack_current_a, displacement_setpoint_m, voltage_command_v
+(the last four NaN/empty where the run had no monitor or predates them).
 """
 
 from __future__ import annotations
@@ -18,9 +19,10 @@ from pzdrig.service.storage.run_store import SAMPLES_DIR, read_run_samples
 from pzdrig.service.storage.segments import SAMPLE_SCHEMA, segment_paths
 
 EXPORT_COLUMNS = ("time_s", "displacement_m", "velocity_m_s", "force_n", "voltage_v", "damper_temperature_c",
-                  "step")
+                  "step", "stack_voltage_v", "stack_current_a", "displacement_setpoint_m", "voltage_command_v")
 MDF_UNITS = {"displacement_m": "m", "velocity_m_s": "m/s", "force_n": "N", "voltage_v": "V",
-             "damper_temperature_c": "degC", "step": ""}
+             "damper_temperature_c": "degC", "step": "", "stack_voltage_v": "V", "stack_current_a": "A",
+             "displacement_setpoint_m": "m", "voltage_command_v": "V"}
 
 
 def export_table(directory: Path) -> pa.Table:

@@ -98,7 +98,8 @@ class Service:
                                 flush_period_s=self.settings.flush_period_s,
                                 can_log_format=self.settings.can_log_format,
                                 live_rate_hz=self.settings.live_sample_rate_hz,
-                                voltage_settle_timeout_s=self.settings.voltage_settle_timeout_s)
+                                voltage_settle_timeout_s=self.settings.voltage_settle_timeout_s,
+                                link_sample_rate_hz=self.envelope().sample_rate_hz)
         self.interrupted_runs = self.engine.start()
         self.failed_jobs = self.jobs.start()
         if self.db.user_count() == 0:
@@ -131,8 +132,7 @@ class Service:
         bitrate = None
         if self.rig_config is not None:
             bitrate = getattr(self.rig_config.can, "bitrate", None)
-        return RigEnvelope(stroke_m=limits.stroke_limit_m, velocity_m_s=limits.velocity_limit_m_s,
-                           sample_rate_hz=link_sample_rate_limit_hz(bitrate))
+        return RigEnvelope.of_limits(limits, link_sample_rate_limit_hz(bitrate))
 
     def check_sequence(self, sequence: Sequence):
         return check_against_rig(sequence, self.envelope(), self.settings.max_steps,

@@ -1,45 +1,66 @@
-"""Test sequences: schema (JSON over the API, YAML/TOML from files), templates and limit checks.
+"""Test sequences: schema (JSON over the API, YAML/TOML from files) and limit checks.
 
-Field limits that do not depend on the rig are in the schema (voltage -20..150 V, sample rate
-<= 5000 Hz, 1..max steps). ``check_against_rig`` adds the rig's own limits (stroke, peak velocity
-2*pi*f*A, link sample rate), a voltage switch's half period below its step's duration, and the
-total duration. Every problem is a ``LimitError`` that names the field and the limit.
+A step's ``excitation`` is one of the kinds of ``service.sequence_motion`` (discriminated on
+``kind``; no ``kind`` is a ``sine``, as before), its optional ``input`` one of
+``service.sequence_inputs`` (default: constant at ``voltage_v``). Field limits that do not depend on
+the rig are in the schema (voltage -20..150 V, sample rate <= 5000 Hz, 1..max steps).
+``check_against_rig`` adds the rig's own limits (each kind's stroke, velocity, acceleration and
+servo-bandwidth checks, the input's levels and dwell, the link sample rate, halved with the monitor
+on), a voltage switch's half period below its step's duration, and the total duration. Every
+problem is a ``LimitError`` that names the field and the limit. Templates: ``sequence_templates``.
 """
 
 from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, model_validator
+from pzdrig.service.sequence_inputs import ConstantInput, RandomInput, StepsInput, TelegraphInput
+from pzdrig.service.sequence_limits import (
+    LINK_SAMPLE_RATE_MAX_HZ,
+    VOLTAGE_MAX_V,
+    VOLTAGE_MIN_V,
+    LimitError,
+    RigEnvelope,
+)
+from pzdrig.service.sequence_motion import (
+    MultisineExcitation,
+    PlaybackExcitation,
+    RandomExcitation,
+    SineExcitation,
+    StreamedMotion,
+    TriangleExcitation,
+)
 
-VOLTAGE_MIN_V = -20.0
-VOLTAGE_MAX_V = 150.0
-LINK_SAMPLE_RATE_MAX_HZ = 5000.0  # SAMPLE_CONFIG.sample_rate_hz in the DBC
+__all__ = ["LINK_SAMPLE_RATE_MAX_HZ", "VOLTAGE_MAX_V", "VOLTAGE_MIN_V", "LimitError", "RigEnvelope", "SineExcitation",
+           "Sequence", "SequenceStep", "check_against_rig", "link_sample_rate_limit_hz", "load_sequence_file"]
+
 MAX_STEPS = 200
 CAN_BITS_PER_SAMPLE_FRAME = 135  # 8-byte classic frame, 11-bit id, worst-case bit stuffing
 CAN_BUS_LOAD_BUDGET = 0.8
 HALF_PERIOD_MIN_S = 0.05  # 2.5 of the engine's 20 ms loop periods
 HALF_PERIOD_MAX_S = 60.0
 
+def _excitation_kind(value: Any) -> str:
+    return value.get("kind", "sine") if isinstance(value, dict) else getattr(value, "kind", "sine")
 
-class SineExcitation(BaseModel):
-    """Sinusoidal displacement x(t) = offset + amplitude * sin(2*pi*f*t)."""
+Excitation = Annotated[
+    Annotated[SineExcitation, Tag("sine")] | Annotated[TriangleExcitation, Tag("triangle")]
+    | Annotated[RandomExcitation, Tag("random")] | Annotated[MultisineExcitation, Tag("multisine")]
+    | Annotated[PlaybackExcitation, Tag("playback")],
+    Discriminator(_excitation_kind)]
+"""``step.excitation``: discriminated on ``kind`` (absent: ``sine``)."""
 
-    model_config = ConfigDict(extra="forbid")
-    kind: Literal["sine"] = "sine"
-    frequency_hz: float = Field(gt=0.0, le=65.0, description="Hz, wire limit 65.535 Hz")
-    amplitude_mm: float = Field(gt=0.0, le=300.0, description="mm, half of peak-to-peak stroke")
-    offset_mm: float = Field(0.0, ge=-300.0, le=300.0, description="mm from neutral")
+InputPattern = Annotated[ConstantInput | StepsInput | TelegraphInput | RandomInput, Field(discriminator="kind")]
+"""``step.input``: discriminated on ``kind``."""
 
-    @property
-    def peak_velocity_mm_s(self) -> float:
-        return 2.0 * math.pi * self.frequency_hz * self.amplitude_mm
-
+UNION_TAGS = {"excitation": ("sine", "triangle", "random", "multisine", "playback"),
+              "input": ("constant", "steps", "telegraph", "random")}
+"""The tags pydantic puts in an error's location after these fields (left out of field paths)."""
 
 class TemperatureWindow(BaseModel):
     """Wait before each step until min_c <= damper temperature <= max_c (degC)."""
@@ -55,7 +76,6 @@ class TemperatureWindow(BaseModel):
             raise ValueError(f"max_c={self.max_c} must be >= min_c={self.min_c}")
         return self
 
-
 class VoltageSwitch(BaseModel):
     """Alternate the setpoint during the step's motion: the step's voltage_v for half_period_s, then
     this voltage_v for half_period_s, and so on (from the sine command to the last recorded cycle)."""
@@ -65,19 +85,52 @@ class VoltageSwitch(BaseModel):
     half_period_s: float = Field(ge=HALF_PERIOD_MIN_S, le=HALF_PERIOD_MAX_S,
                                  description="s at each voltage, below the step's duration")
 
-
 class SequenceStep(BaseModel):
     model_config = ConfigDict(extra="forbid")
     voltage_v: float = Field(ge=VOLTAGE_MIN_V, le=VOLTAGE_MAX_V, description="piezo stack voltage, V")
-    excitation: SineExcitation
-    warmup_cycles: int = Field(2, ge=0, le=1000, description="cycles run but not recorded")
-    cycles: int = Field(5, ge=1, le=4000, description="recorded cycles")
-    voltage_switch: VoltageSwitch | None = Field(None, description="switch the voltage while the actuator runs")
+    excitation: Excitation
+    input: InputPattern | None = Field(None, description="stack-voltage pattern during the motion "
+                                                         "(default: constant at voltage_v)")
+    warmup_cycles: int = Field(2, ge=0, le=1000, description="sine: cycles run but not recorded")
+    cycles: int = Field(5, ge=1, le=4000, description="sine: recorded cycles")
+    warmup_s: float = Field(0.0, ge=0.0, le=600.0, description="streamed kinds: s of motion run but not recorded")
+    voltage_switch: VoltageSwitch | None = Field(None, description="sine: switch the voltage while the actuator runs")
+
+    @model_validator(mode="after")
+    def _combination(self) -> SequenceStep:
+        if self.voltage_switch is not None and (self.streamed or self.input is not None):
+            raise ValueError("voltage_switch is for a sine step without input; use input: {kind: telegraph, ...}")
+        if self.streamed and self.warmup_s >= self.excitation.duration_s:
+            raise ValueError(f"warmup_s={self.warmup_s} s must be below the motion's duration "
+                             f"{self.excitation.duration_s:g} s")
+        return self
+
+    @property
+    def streamed(self) -> bool:
+        """True for a reference streamed by the service (every kind but ``sine``)."""
+        return isinstance(self.excitation, StreamedMotion)
 
     @property
     def duration_s(self) -> float:
-        return (self.warmup_cycles + self.cycles) / self.excitation.frequency_hz
+        """The step's motion, s: warm-up + recorded cycles of a sine, the whole streamed reference."""
+        if isinstance(self.excitation, SineExcitation):
+            return (self.warmup_cycles + self.cycles) / self.excitation.frequency_hz
+        return self.excitation.duration_s
 
+    @property
+    def warmup_duration_s(self) -> float:
+        """The part of the motion run but not recorded, s."""
+        if isinstance(self.excitation, SineExcitation):
+            return self.warmup_cycles / self.excitation.frequency_hz
+        return self.warmup_s
+
+    @property
+    def input_pattern(self) -> ConstantInput | StepsInput | TelegraphInput | RandomInput:
+        return self.input if self.input is not None else ConstantInput()
+
+    def voltage_schedule(self) -> list[tuple[float, float]]:
+        """Every stack-voltage command of the step, (s from the motion's start, V); the first at 0 s."""
+        return self.input_pattern.schedule(self.duration_s, self.voltage_v)
 
 class Sequence(BaseModel):
     model_config = ConfigDict(extra="forbid")
@@ -85,7 +138,9 @@ class Sequence(BaseModel):
     damper_id: str | None = Field(None, max_length=100)
     note: str = Field("", max_length=10000)
     sample_rate_hz: float = Field(1000.0, gt=0.0, le=LINK_SAMPLE_RATE_MAX_HZ,
-                                  description="Hz, link limit 5000 Hz")
+                                  description="Hz, link limit 5000 Hz (halved with the monitor on)")
+    monitor: bool | None = Field(None, description="SAMPLE_MONITOR frames (stack voltage, current, setpoint per "
+                                                   "sample): on, off, or null = on when the link carries it")
     temperature_window: TemperatureWindow | None = None
     steps: list[SequenceStep] = Field(min_length=1, max_length=MAX_STEPS)
 
@@ -93,28 +148,11 @@ class Sequence(BaseModel):
     def duration_s(self) -> float:
         return sum(step.duration_s for step in self.steps)
 
-
-@dataclass(frozen=True)
-class RigEnvelope:
-    """The rig limits a sequence is checked against (SI)."""
-
-    stroke_m: float          # largest |offset| + amplitude from neutral
-    velocity_m_s: float      # largest peak velocity
-    sample_rate_hz: float    # largest sample rate the link carries
-
-
-class LimitError(ValueError):
-    """A sequence value beyond a limit: ``field`` (dotted path), ``limit`` and a message."""
-
-    def __init__(self, field: str, message: str, limit: float | None) -> None:
-        super().__init__(f"{field}: {message}")
-        self.field = field
-        self.message = message
-        self.limit = limit
-
-    def to_dict(self) -> dict[str, Any]:
-        return {"field": self.field, "message": self.message, "limit": self.limit}
-
+    def monitor_on(self, link_sample_rate_hz: float) -> bool:
+        """Whether the run asks for SAMPLE_MONITOR: as given, or when the link carries it (null)."""
+        if self.monitor is not None:
+            return self.monitor
+        return self.sample_rate_hz <= link_sample_rate_hz / 2.0
 
 def link_sample_rate_limit_hz(bitrate_bit_s: float | None) -> float:
     """Sample-rate ceiling: the DBC's 5 kHz, lower on a slow bus (80 % load of worst-case frames)."""
@@ -122,29 +160,24 @@ def link_sample_rate_limit_hz(bitrate_bit_s: float | None) -> float:
         return LINK_SAMPLE_RATE_MAX_HZ
     return min(LINK_SAMPLE_RATE_MAX_HZ, math.floor(bitrate_bit_s * CAN_BUS_LOAD_BUDGET / CAN_BITS_PER_SAMPLE_FRAME))
 
-
 def check_against_rig(sequence: Sequence, envelope: RigEnvelope, max_steps: int = MAX_STEPS,
                       max_duration_s: float = 6 * 3600.0) -> list[LimitError]:
     """All limit violations of ``sequence`` on a rig with ``envelope`` (empty list = acceptable)."""
     errors: list[LimitError] = []
-    stroke_mm = envelope.stroke_m * 1e3
-    velocity_mm_s = envelope.velocity_m_s * 1e3
-    if sequence.sample_rate_hz > envelope.sample_rate_hz:
+    link_hz = envelope.sample_rate_hz
+    if sequence.monitor_on(link_hz) and sequence.sample_rate_hz > link_hz / 2.0:
+        errors.append(LimitError("sample_rate_hz", f"{sequence.sample_rate_hz:g} Hz exceeds the link's {link_hz:g} Hz "
+                                 f"halved with the monitor on ({link_hz / 2.0:g} Hz; set monitor: false for more)",
+                                 link_hz / 2.0))
+    elif sequence.sample_rate_hz > link_hz:
         errors.append(LimitError("sample_rate_hz", f"{sequence.sample_rate_hz:g} Hz exceeds the link's "
-                                 f"{envelope.sample_rate_hz:g} Hz", envelope.sample_rate_hz))
+                                 f"{link_hz:g} Hz", link_hz))
     if len(sequence.steps) > max_steps:
         errors.append(LimitError("steps", f"{len(sequence.steps)} steps exceed {max_steps}", max_steps))
     for index, step in enumerate(sequence.steps):
-        excitation = step.excitation
-        reach_mm = abs(excitation.offset_mm) + excitation.amplitude_mm
-        if reach_mm > stroke_mm:
-            errors.append(LimitError(f"steps[{index}].excitation.amplitude_mm",
-                                     f"|offset_mm| + amplitude_mm = {reach_mm:g} mm exceeds the actuator "
-                                     f"stroke {stroke_mm:g} mm", stroke_mm))
-        if excitation.peak_velocity_mm_s > velocity_mm_s:
-            errors.append(LimitError(f"steps[{index}].excitation.frequency_hz",
-                                     f"peak velocity 2*pi*f*A = {excitation.peak_velocity_mm_s:.1f} mm/s exceeds "
-                                     f"the actuator's {velocity_mm_s:g} mm/s", velocity_mm_s))
+        errors.extend(step.excitation.limit_errors(envelope, f"steps[{index}].excitation"))
+        if step.input is not None:
+            errors.extend(step.input.limit_errors(envelope, f"steps[{index}].input", step.duration_s, step.voltage_v))
         switch = step.voltage_switch
         if switch is not None and switch.half_period_s >= step.duration_s:
             errors.append(LimitError(f"steps[{index}].voltage_switch.half_period_s",
@@ -156,117 +189,19 @@ def check_against_rig(sequence: Sequence, envelope: RigEnvelope, max_steps: int 
                                  f"{max_duration_s:.0f} s", max_duration_s))
     return errors
 
-
 def load_sequence_file(path: str | Path) -> Sequence:
-    """Read a sequence from ``.yaml``/``.yml``, ``.toml`` or ``.json``."""
+    """Read a sequence from ``.yaml``/``.yml``, ``.toml`` or ``.json``; a playback ``file`` is read
+    relative to the sequence file's folder (into the step's inline arrays)."""
     path = Path(path)
     text = path.read_text()
     suffix = path.suffix.lower()
+    context = {"playback_root": path.parent}
     if suffix in (".yaml", ".yml"):
         data = yaml.safe_load(text)
     elif suffix == ".toml":
         data = tomllib.loads(text)
     elif suffix == ".json":
-        return Sequence.model_validate_json(text)
+        return Sequence.model_validate_json(text, context=context)
     else:
         raise ValueError(f"{path}: unknown sequence file type {suffix!r} (use .yaml, .toml or .json)")
-    return Sequence.model_validate(data)
-
-
-# templates ----------------------------------------------------------------------------------------
-class CharacterisationTemplate(BaseModel):
-    """The source paper's characterisation: 1 Hz, 22 mm, U from min to max in N steps."""
-
-    model_config = ConfigDict(extra="forbid")
-    name: str = "characterisation"
-    damper_id: str | None = None
-    frequency_hz: float = Field(1.0, gt=0.0, le=65.0)
-    amplitude_mm: float = Field(22.0, gt=0.0, le=300.0)
-    voltage_min_v: float = Field(VOLTAGE_MIN_V, ge=VOLTAGE_MIN_V, le=VOLTAGE_MAX_V)
-    voltage_max_v: float = Field(VOLTAGE_MAX_V, ge=VOLTAGE_MIN_V, le=VOLTAGE_MAX_V)
-    voltage_steps: int = Field(8, ge=1, le=MAX_STEPS)
-    warmup_cycles: int = Field(2, ge=0, le=1000)
-    cycles: int = Field(5, ge=1, le=4000)
-    sample_rate_hz: float = Field(1000.0, gt=0.0, le=LINK_SAMPLE_RATE_MAX_HZ)
-
-    def build(self) -> Sequence:
-        n = self.voltage_steps
-        voltages = [self.voltage_min_v + (self.voltage_max_v - self.voltage_min_v) * i / max(n - 1, 1)
-                    for i in range(n)]
-        excitation = SineExcitation(frequency_hz=self.frequency_hz, amplitude_mm=self.amplitude_mm)
-        return Sequence(name=self.name, damper_id=self.damper_id, sample_rate_hz=self.sample_rate_hz,
-                        note=f"characterisation {self.frequency_hz:g} Hz, {self.amplitude_mm:g} mm, {n} voltages",
-                        steps=[SequenceStep(voltage_v=round(v, 3), excitation=excitation,
-                                            warmup_cycles=self.warmup_cycles, cycles=self.cycles)
-                               for v in voltages])
-
-
-class InputLagTemplate(CharacterisationTemplate):
-    """The characterisation with every step switching between its voltage and ``switch_voltage_v``
-    every ``half_period_s`` while the actuator runs (``voltage_switch``): the data that identify the
-    input lag (identify it together with a plain characterisation, which gives the levels)."""
-
-    name: str = "input lag"
-    switch_voltage_v: float = Field(77.143, ge=VOLTAGE_MIN_V, le=VOLTAGE_MAX_V,
-                                    description="the voltage every step switches to and back, V")
-    half_period_s: float = Field(0.35, ge=HALF_PERIOD_MIN_S, le=HALF_PERIOD_MAX_S, description="s at each voltage")
-
-    def build(self) -> Sequence:
-        data = super().build().model_dump(mode="json")
-        data["note"] += f", switching to {self.switch_voltage_v:g} V every {self.half_period_s:g} s"
-        for step in data["steps"]:
-            step["voltage_switch"] = {"voltage_v": self.switch_voltage_v, "half_period_s": self.half_period_s}
-        return Sequence.model_validate(data)
-
-
-class _SweepTemplate(BaseModel):
-    """Fields every sweep template shares, and the step-list -> Sequence assembly."""
-
-    model_config = ConfigDict(extra="forbid")
-    damper_id: str | None = None
-    voltages_v: list[float] = Field([0.0], min_length=1, max_length=MAX_STEPS)
-    warmup_cycles: int = Field(2, ge=0, le=1000)
-    cycles: int = Field(5, ge=1, le=4000)
-    sample_rate_hz: float = Field(1000.0, gt=0.0, le=LINK_SAMPLE_RATE_MAX_HZ)
-
-    def _sequence(self, name: str, amplitude_mm: float, frequencies_hz: list[float], note: str) -> Sequence:
-        """One step per (voltage, frequency), voltages outermost; validated as a Sequence."""
-        steps = [{"voltage_v": voltage, "warmup_cycles": self.warmup_cycles, "cycles": self.cycles,
-                  "excitation": {"frequency_hz": frequency, "amplitude_mm": amplitude_mm}}
-                 for voltage in self.voltages_v for frequency in frequencies_hz]
-        return Sequence.model_validate({"name": name, "damper_id": self.damper_id,
-                                        "sample_rate_hz": self.sample_rate_hz, "steps": steps, "note": note})
-
-
-class VelocitySweepTemplate(_SweepTemplate):
-    """Dyno convention: fixed stroke, frequency chosen for each peak velocity, at each voltage."""
-
-    name: str = "velocity sweep"
-    amplitude_mm: float = Field(10.0, gt=0.0, le=300.0)
-    peak_velocities_mm_s: list[float] = Field([25.0, 50.0, 100.0, 200.0], min_length=1, max_length=MAX_STEPS)
-
-    def build(self) -> Sequence:
-        frequencies = [round(velocity / (2.0 * math.pi * self.amplitude_mm), 3)
-                       for velocity in self.peak_velocities_mm_s]
-        return self._sequence(self.name, self.amplitude_mm, frequencies,
-                              f"velocity sweep at {self.amplitude_mm:g} mm")
-
-
-class FrequencySweepTemplate(_SweepTemplate):
-    """Fixed amplitude, a list of frequencies, at each voltage."""
-
-    name: str = "frequency sweep"
-    amplitude_mm: float = Field(5.0, gt=0.0, le=300.0)
-    frequencies_hz: list[float] = Field([0.5, 1.0, 2.0, 4.0], min_length=1, max_length=MAX_STEPS)
-
-    def build(self) -> Sequence:
-        return self._sequence(self.name, self.amplitude_mm, list(self.frequencies_hz),
-                              f"frequency sweep at {self.amplitude_mm:g} mm")
-
-
-TEMPLATES: dict[str, type[BaseModel]] = {
-    "characterisation": CharacterisationTemplate,
-    "input-lag": InputLagTemplate,
-    "velocity-sweep": VelocitySweepTemplate,
-    "frequency-sweep": FrequencySweepTemplate,
-}
+    return Sequence.model_validate(data, context=context)

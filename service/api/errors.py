@@ -16,7 +16,7 @@ from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from pzdrig.service.engine.states import InvalidTransition
-from pzdrig.service.sequences import LimitError
+from pzdrig.service.sequences import UNION_TAGS, LimitError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
@@ -35,7 +35,15 @@ class SequenceLimitErrors(Exception):
 
 
 def field_path(loc: tuple | list) -> str:
-    parts = [p for p in loc if p not in ("body", "query", "path")]
+    """``steps[0].excitation.amplitude_mm`` from pydantic's location (without the union tag it adds
+    after ``excitation``/``input``: ``steps, 0, excitation, triangle, amplitude_mm``)."""
+    parts: list = []
+    for part in loc:
+        if part in ("body", "query", "path"):
+            continue
+        if parts and isinstance(part, str) and part in UNION_TAGS.get(str(parts[-1]), ()):
+            continue
+        parts.append(part)
     path = ""
     for part in parts:
         path += f"[{part}]" if isinstance(part, int) else (f".{part}" if path else str(part))

@@ -11,7 +11,8 @@ from typing import Annotated, Literal
 
 from fastapi import Path, Query
 from pydantic import Field
-from pzdrig.service.sequences import MAX_STEPS, TEMPLATES
+from pzdrig.service.sequence_templates import TEMPLATES
+from pzdrig.service.sequences import MAX_STEPS
 
 RUN_ID_PATTERN = r"^[0-9]{8}T[0-9]{6}-[0-9a-f]{6}$"
 JOB_ID_PATTERN = r"^ident-[0-9]{8}T[0-9]{6}-[0-9a-f]{6}$"

@@ -12,7 +12,8 @@ from pzdrig.service.api.deps import DatabaseDep, ServiceDep
 from pzdrig.service.api.errors import SequenceLimitErrors
 from pzdrig.service.api.models import DamperIn, SequenceIn, UserIn
 from pzdrig.service.api.params import DamperId, SequenceId, TemplateName
-from pzdrig.service.sequences import TEMPLATES, Sequence
+from pzdrig.service.sequence_templates import TEMPLATES
+from pzdrig.service.sequences import Sequence
 from pzdrig.service.storage.sql_access import AlreadyExists
 
 router = APIRouter()

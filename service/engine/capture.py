@@ -7,6 +7,12 @@ which makes a replay of the CAN log give the same times. Each recorded row carri
 and the last RIG_STATUS damper temperature, set from the engine's poller. ``last_time_s`` is the
 ``time_s`` of the last sample received (recorded or not): a single float attribute stored on the reader
 thread, so another thread reads a whole, current value without taking the lock.
+
+``command(voltage_v)`` (engine thread) marks a stack-voltage command in force; each row carries it as
+``voltage_command_v``, and ``command_time_s(seq)`` is the ``time_s`` of the first sample received
+after it (``None`` until one arrived): the command's time on the samples' clock, exactly where the
+column changes. The monitor's ``stack_voltage_v``, ``stack_current_a`` and ``displacement_setpoint_m``
+are taken from each sample (NaN when the monitor is off or its frame was missing).
 """
 
 from __future__ import annotations
@@ -21,6 +27,7 @@ from pzdrig.rig.records import Sample
 from pzdrig.service.storage.segments import SegmentWriter
 
 COUNTER_MODULO = 1 << 16
+NAN = float("nan")
 
 
 @dataclass
@@ -68,6 +75,9 @@ class Capture:
         self.samples_recorded = 0
         self.last_sample_host_s: float | None = None
         self.last_time_s: float | None = None  # rig-clock time of the last sample received, s
+        self._command: tuple[int, float] = (0, NAN)  # (sequence number, V): one attribute, stored whole
+        self._command_seen = 0
+        self._command_times: dict[int, float] = {}
 
     # called on the reader thread ----------------------------------------------------------------
     def on_sample(self, sample: Sample) -> None:
@@ -87,6 +97,10 @@ class Capture:
         self.last_sample_host_s = sample.host_time_s
         time_s = self._unwrapped / self.sample_rate_hz
         self.last_time_s = time_s  # one attribute store: other threads read it without the lock
+        command_seq, command_v = self._command
+        if command_seq != self._command_seen:
+            self._command_seen = command_seq
+            self._command_times[command_seq] = time_s
         window = self._window
         if window is None or window.done.is_set() or sample.host_time_s < window.not_before_s:
             return
@@ -96,7 +110,9 @@ class Capture:
             window.discarded += 1
             return
         self.writer.append((time_s, counter, sample.displacement_m, sample.velocity_m_s, sample.force_n,
-                            self.voltage_v, self.damper_temperature_c, window.index))
+                            self.voltage_v, self.damper_temperature_c, window.index,
+                            getattr(sample, "stack_voltage_v", NAN), getattr(sample, "stack_current_a", NAN),
+                            getattr(sample, "displacement_setpoint_m", NAN), command_v))
         if window.first_time_s is None:
             window.first_time_s = time_s
         window.last_time_s = time_s
@@ -105,7 +121,8 @@ class Capture:
         if self._live is not None and window.recorded % self._live_every == 0:
             self._live({"time_s": time_s, "displacement_m": sample.displacement_m,
                         "velocity_m_s": sample.velocity_m_s, "force_n": sample.force_n,
-                        "voltage_v": self.voltage_v, "step": window.index})
+                        "voltage_v": self.voltage_v, "voltage_command_v": command_v,
+                        "stack_voltage_v": getattr(sample, "stack_voltage_v", NAN), "step": window.index})
         if window.recorded >= window.record_samples:
             window.done.set()
 
@@ -116,6 +133,16 @@ class Capture:
                             time.monotonic() if not_before_s is None else not_before_s)
         self._window = window
         return window
+
+    def command(self, voltage_v: float) -> int:
+        """Mark ``voltage_v`` as the setpoint in force from the next sample on; its sequence number."""
+        seq = self._command[0] + 1
+        self._command = (seq, float(voltage_v))
+        return seq
+
+    def command_time_s(self, seq: int) -> float | None:
+        """``time_s`` of the first sample received after command ``seq``; None if none arrived yet."""
+        return self._command_times.get(seq)
 
     def end_step(self) -> StepWindow | None:
         window, self._window = self._window, None

@@ -27,6 +27,12 @@ SAMPLE_DATA_KEYS = {
     "damper_temperature_c": {"dtype": "number", "units": "degC",
                              "source": "CAN RIG_STATUS.damper_temperature_c (last value)"},
     "step": {"dtype": "integer", "units": "", "source": "0-based sequence step index"},
+    "stack_voltage_v": {"dtype": "number", "units": "V", "source": "CAN SAMPLE_MONITOR.stack_voltage_v (NaN: off)"},
+    "stack_current_a": {"dtype": "number", "units": "A", "source": "CAN SAMPLE_MONITOR.stack_current_a (NaN: off)"},
+    "displacement_setpoint_m": {"dtype": "number", "units": "m",
+                                "source": "CAN SAMPLE_MONITOR.displacement_setpoint_mm (NaN: off)"},
+    "voltage_command_v": {"dtype": "number", "units": "V",
+                          "source": "amplifier setpoint in force (the step's voltage_commands)"},
 }
 
 

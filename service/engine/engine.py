@@ -26,6 +26,7 @@ from pzdrig.service.engine.live import LiveHub
 from pzdrig.service.engine.ports import Clock, RealClock, RigPort
 from pzdrig.service.engine.run import ActiveRun
 from pzdrig.service.engine.states import InvalidTransition, RunRequest, RunState
+from pzdrig.service.sequence_limits import LINK_SAMPLE_RATE_MAX_HZ
 from pzdrig.service.sequences import Sequence
 from pzdrig.service.storage.db import Database
 from pzdrig.service.storage.run_store import mark_interrupted, run_dir
@@ -42,13 +43,14 @@ class RunEngine:
     def __init__(self, rig: RigPort, db: Database, runs_dir: Path, hub: LiveHub,
                  metadata: Callable[[], Mapping[str, object]], flush_period_s: float = 0.5,
                  can_log_format: str = "blf", live_rate_hz: float = 20.0, voltage_settle_timeout_s: float = 5.0,
-                 clock: Clock | None = None) -> None:
+                 clock: Clock | None = None, link_sample_rate_hz: float = LINK_SAMPLE_RATE_MAX_HZ) -> None:
         self.rig = rig
         self.db = db
         self.runs_dir = runs_dir
         self.hub = hub
         self.clock: Clock = clock if clock is not None else RealClock()
-        self.options = EngineOptions(flush_period_s, can_log_format, live_rate_hz, voltage_settle_timeout_s)
+        self.options = EngineOptions(flush_period_s, can_log_format, live_rate_hz, voltage_settle_timeout_s,
+                                     link_sample_rate_hz)
         self._queue: deque[ActiveRun] = deque()
         self._runs: dict[str, ActiveRun] = {}
         self._cv = threading.Condition()

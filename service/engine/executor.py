@@ -19,10 +19,12 @@ from pzdrig.service.engine.can_log import FrameTap
 from pzdrig.service.engine.capture import SampleFeed
 from pzdrig.service.engine.live import LiveHub
 from pzdrig.service.engine.ports import Clock, RigPort
-from pzdrig.service.engine.procedures import StepContext, procedure_for
+from pzdrig.service.engine.procedures import StepContext
 from pzdrig.service.engine.recorder import DatabaseWriteError, Recorder
 from pzdrig.service.engine.run import ActiveRun, RunAborted, RunFailed, StepHeld
 from pzdrig.service.engine.states import RunState
+from pzdrig.service.engine.step_kinds import procedure_for
+from pzdrig.service.sequence_limits import LINK_SAMPLE_RATE_MAX_HZ
 from pzdrig.service.storage.db import Database
 from pzdrig.service.storage.durable import StoreWriteError
 
@@ -37,6 +39,7 @@ class EngineOptions:
     can_log_format: str = "blf"          # "blf" or "asc"
     live_rate_hz: float = 20.0           # decimated samples to the live events, Hz
     voltage_settle_timeout_s: float = 5.0
+    link_sample_rate_hz: float = LINK_SAMPLE_RATE_MAX_HZ  # the link's ceiling; halved with the monitor on, Hz
 
 
 class Executor:
@@ -83,7 +86,9 @@ class Executor:
             run.check()
             self.rig.reset_faults()
             self.rig.enable_hydraulics()
-            self.rig.configure_sampling(run.sequence.sample_rate_hz)
+            sequence = run.sequence
+            self.rig.configure_sampling(sequence.sample_rate_hz,
+                                        monitor=sequence.monitor_on(self.options.link_sample_rate_hz))
             self.feed.capture = recorder.capture
             run.check()
             recorder.set_state(RunState.RUNNING)

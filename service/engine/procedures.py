@@ -4,13 +4,16 @@
 the run's pending abort, failure or hold (``ActiveRun.check``) is checked between them and on every
 wake of the waits. A hold during ``move``/``record`` calls ``abandon``: the actuator holds, the step's
 segments are moved out of the run's data and its row reads ``held`` (the executor repeats the step).
+The base class holds what every kind shares: the first voltage command and its settling (+ the
+temperature window), the record wait, the step's row and document.
 
 ``SineStep``: set the voltage -> wait until it settled (+ the temperature window) -> start the sine
 (warm-up + recorded + one run-out cycle) -> record the window (warm-up discarded) -> let the rig
 finish the run-out cycle (it stops at the offset by itself) -> hold, step row and document.
 ``SwitchingSineStep`` (a step with ``voltage_switch``) alternates the setpoint while the actuator
 runs (``voltage_switch.VoltageSchedule``, no settling wait) and lists the commands in its document.
-A new step kind is a new subclass, chosen by ``procedure_for``.
+The kinds with an input pattern or a streamed reference are in ``streamed_steps``; a new step kind
+is a new subclass, chosen by ``step_kinds.procedure_for``.
 """
 
 from __future__ import annotations
@@ -19,11 +22,12 @@ import math
 from dataclasses import dataclass
 
 from pzdrig.rig.protocol.enums import RigState
-from pzdrig.service.engine.capture import SampleFeed, StepWindow
+from pzdrig.service.engine.capture import Capture, SampleFeed, StepWindow
 from pzdrig.service.engine.ports import Clock, RigPort
 from pzdrig.service.engine.recorder import Document, Recorder, RowValue
 from pzdrig.service.engine.run import ActiveRun, RunFailed, StepHeld
 from pzdrig.service.engine.voltage_switch import VoltageSchedule
+from pzdrig.service.sequence_motion import SineExcitation
 from pzdrig.service.sequences import SequenceStep, VoltageSwitch
 
 MAX_WIRE_CYCLES = 4095
@@ -48,13 +52,21 @@ class StepContext:
 
 
 class StepProcedure:
-    """Template of one step; subclasses fill in the checkpoints."""
+    """Template of one step; subclasses set ``discard_samples``/``record_samples`` and fill in
+    ``move``, ``wait_motion_done``, ``motion_fields`` and the hooks."""
 
     def __init__(self, ctx: StepContext, index: int, step: SequenceStep) -> None:
         self.ctx = ctx
         self.run = ctx.run
         self.index = index
         self.step = step
+        self.discard_samples = 0
+        self.record_samples = 0
+        self.first_voltage_v = step.voltage_v
+        self.measured_voltage_v = math.nan
+        self.temperature_start_c: float | None = None
+        self.start_time = math.nan
+        self.window: StepWindow | None = None
 
     def execute(self) -> None:
         """Run the checkpoints in order; ``StepHeld``, ``RunAborted``, ``RunFailed`` propagate."""
@@ -74,45 +86,13 @@ class StepProcedure:
             self.stop_recording()
         self.finish()
 
-    def set_input(self) -> None:
-        raise NotImplementedError
-
-    def settle(self) -> None:
-        raise NotImplementedError
-
-    def move(self) -> None:
-        raise NotImplementedError
-
-    def record(self) -> None:
-        raise NotImplementedError
-
-    def stop_recording(self) -> None:
-        raise NotImplementedError
-
-    def abandon(self, mark: set[str]) -> None:
-        raise NotImplementedError
-
-    def finish(self) -> None:
-        raise NotImplementedError
-
-
-class SineStep(StepProcedure):
-    """A sine excitation at one stack voltage; see the module docstring."""
-
-    def __init__(self, ctx: StepContext, index: int, step: SequenceStep) -> None:
-        super().__init__(ctx, index, step)
-        rate, frequency_hz = self.run.sequence.sample_rate_hz, step.excitation.frequency_hz
-        self.discard_samples = int(round(step.warmup_cycles * rate / frequency_hz))
-        self.record_samples = int(round(step.cycles * rate / frequency_hz))
-        self.total_cycles = step.warmup_cycles + step.cycles + RUN_OUT_CYCLES
-        self.measured_voltage_v = math.nan
-        self.temperature_start_c: float | None = None
-        self.start_time = math.nan
-        self.window: StepWindow | None = None
-
     # checkpoints --------------------------------------------------------------------------------
     def set_input(self) -> None:
-        self.ctx.rig.set_voltage(self.step.voltage_v)
+        """The step's first voltage command (marked in the capture: ``voltage_command_v``)."""
+        self.ctx.rig.set_voltage(self.first_voltage_v)
+        capture = self.ctx.recorder.capture
+        if capture is not None:
+            capture.command(self.first_voltage_v)
 
     def settle(self) -> None:
         """Wait for the amplifier to settle, then for the temperature window."""
@@ -120,7 +100,7 @@ class SineStep(StepProcedure):
         try:
             self.measured_voltage_v = float(ctx.rig.wait_voltage_settled(timeout_s=ctx.voltage_settle_timeout_s))
         except TimeoutError as exc:
-            raise RunFailed(f"steps[{self.index}].voltage_v={self.step.voltage_v} V: amplifier did not settle: "
+            raise RunFailed(f"steps[{self.index}].voltage_v={self.first_voltage_v} V: amplifier did not settle: "
                             f"{exc}") from exc
         capture = ctx.recorder.capture
         if capture is not None:
@@ -132,20 +112,18 @@ class SineStep(StepProcedure):
             capture.damper_temperature_c = self.temperature_start_c
 
     def move(self) -> None:
-        """Open the recording window, then command the sine."""
+        raise NotImplementedError
+
+    def open_window(self) -> StepWindow:
+        """The recording window from now (host monotonic), ``motion_begins`` called at its start."""
         self.start_time = self.ctx.clock.time()
-        capture = self.ctx.recorder.capture
-        if capture is None:
-            raise RuntimeError(f"run {self.run.run_id}: no capture")
-        self.window = capture.begin_step(self.index, self.discard_samples, self.record_samples,
-                                         not_before_s=self.ctx.clock.monotonic())
+        self.window = self._capture().begin_step(self.index, self.discard_samples, self.record_samples,
+                                                 not_before_s=self.ctx.clock.monotonic())
         self.motion_begins(self.window.not_before_s)
-        excitation = self.step.excitation
-        self.ctx.rig.start_sine(excitation.amplitude_mm * 1e-3, excitation.frequency_hz, excitation.offset_mm * 1e-3,
-                                cycles=self.total_cycles if self.total_cycles <= MAX_WIRE_CYCLES else 0)
+        return self.window
 
     def record(self) -> None:
-        """Wait until the window is full; fail on stale data or past the deadline."""
+        """Wait until the window is full (or the motion over); fail on stale data or past the deadline."""
         ctx, window = self.ctx, self._window()
         rate = self.run.sequence.sample_rate_hz
         deadline = ctx.clock.monotonic() + (self.discard_samples + self.record_samples) / rate * 1.25 + 5.0
@@ -154,6 +132,8 @@ class SineStep(StepProcedure):
             self.run.check()
             now = ctx.clock.monotonic()
             self.tick(now)
+            if self.motion_over():
+                return
             last = ctx.feed.last_sample_host_s
             if (last is None or now - last > STALE_SAMPLES_S) and now - window.not_before_s > STALE_SAMPLES_S:
                 raise RunFailed(f"steps[{self.index}]: no SAMPLE frame for more than {STALE_SAMPLES_S} s")
@@ -178,10 +158,9 @@ class SineStep(StepProcedure):
         self.ctx.recorder.step_row(self.row("held", None))
 
     def finish(self) -> None:
-        """Run-out cycle, hold, then the step's row and document and the run's progress."""
+        """The end of the motion, hold, then the step's row and document and the run's progress."""
         ctx, window, run = self.ctx, self._window(), self.run
-        if self.total_cycles <= MAX_WIRE_CYCLES:
-            self.wait_waveform_done()
+        self.wait_motion_done()
         ctx.rig.hold()
         ctx.recorder.flush_samples()
         if run.stopping:
@@ -190,15 +169,14 @@ class SineStep(StepProcedure):
         temperature_end_c = self.temperature()
         row = self.row("completed", temperature_end_c)
         ctx.recorder.step_row(row)
-        excitation = self.step.excitation
         ctx.recorder.step_document({
             "index": self.index, "voltage_v": self.step.voltage_v, "voltage_measured_v": self.measured_voltage_v,
-            "frequency_hz": excitation.frequency_hz, "amplitude_mm": excitation.amplitude_mm,
-            "offset_mm": excitation.offset_mm, "warmup_cycles": self.step.warmup_cycles, "cycles": self.step.cycles,
+            **self.motion_fields(), "warmup_cycles": self.step.warmup_cycles, "cycles": self.step.cycles,
             "start_time": self.start_time, "stop_time": row["stop_time_s"],
             "damper_temperature_start_c": self.temperature_start_c, "damper_temperature_end_c": temperature_end_c,
             "samples": window.recorded, "discarded_samples": window.discarded,
             "first_time_s": window.first_time_s, "last_time_s": window.last_time_s,
+            "motion": self.step.excitation.model_dump(mode="json"),
             **self.document_extra(),
         })
         steps = run.sequence.steps
@@ -207,7 +185,7 @@ class SineStep(StepProcedure):
 
     # hooks for variants -------------------------------------------------------------------------
     def motion_begins(self, start_s: float) -> None:
-        """Called just before the sine command (host monotonic ``start_s``, s)."""
+        """Called just before the motion command (host monotonic ``start_s``, s)."""
 
     def wait_s(self) -> float:
         """How long the record wait sleeps between checks, s."""
@@ -216,16 +194,26 @@ class SineStep(StepProcedure):
     def tick(self, now_s: float) -> None:
         """Called on every wake of the record wait (host monotonic ``now_s``, s)."""
 
+    def motion_over(self) -> bool:
+        """True when the rig reports the motion finished before the window filled (ends the record wait)."""
+        return False
+
+    def wait_motion_done(self) -> None:
+        """Let the rig finish the motion before the hold."""
+
+    def motion_fields(self) -> dict[str, RowValue]:
+        """frequency_hz, amplitude_mm, offset_mm of the step's row and document."""
+        raise NotImplementedError
+
     def document_extra(self) -> Document:
-        """Keys of this step kind's document beyond the sine step's."""
+        """Keys of this step kind's document beyond the common ones."""
         return {}
 
     # helpers ------------------------------------------------------------------------------------
     def row(self, state: str, temperature_end_c: float | None) -> dict[str, RowValue]:
-        excitation = self.step.excitation
-        return {"step_index": self.index, "voltage_v": self.step.voltage_v, "frequency_hz": excitation.frequency_hz,
-                "amplitude_mm": excitation.amplitude_mm, "offset_mm": excitation.offset_mm,
-                "cycles": self.step.cycles, "state": state, "samples": self._window().recorded,
+        return {"step_index": self.index, "voltage_v": self.step.voltage_v, **self.motion_fields(),
+                "cycles": self.step.cycles, "state": state,
+                "samples": self.window.recorded if self.window is not None else 0,
                 "start_time_s": self.start_time, "stop_time_s": self.ctx.clock.time(),
                 "damper_temperature_start_c": self.temperature_start_c, "damper_temperature_end_c": temperature_end_c}
 
@@ -255,10 +243,52 @@ class SineStep(StepProcedure):
             clock.wait(self.run.wake, TEMPERATURE_POLL_S)
             self.run.check()
 
-    def wait_waveform_done(self) -> None:
+    def _capture(self) -> Capture:
+        capture = self.ctx.recorder.capture
+        if capture is None:
+            raise RuntimeError(f"run {self.run.run_id}: no capture")
+        return capture
+
+    def _window(self) -> StepWindow:
+        if self.window is None:
+            raise RuntimeError(f"steps[{self.index}]: the recording window is not open")
+        return self.window
+
+
+class SineStep(StepProcedure):
+    """A sine excitation at one stack voltage; see the module docstring."""
+
+    def __init__(self, ctx: StepContext, index: int, step: SequenceStep) -> None:
+        super().__init__(ctx, index, step)
+        rate, frequency_hz = self.run.sequence.sample_rate_hz, self.sine.frequency_hz
+        self.discard_samples = int(round(step.warmup_cycles * rate / frequency_hz))
+        self.record_samples = int(round(step.cycles * rate / frequency_hz))
+        self.total_cycles = step.warmup_cycles + step.cycles + RUN_OUT_CYCLES
+
+    @property
+    def sine(self) -> SineExcitation:
+        excitation = self.step.excitation
+        if not isinstance(excitation, SineExcitation):
+            raise TypeError(f"steps[{self.index}]: a {excitation.kind} excitation is not a sine")
+        return excitation
+
+    def move(self) -> None:
+        """Open the recording window, then command the sine."""
+        self.open_window()
+        sine = self.sine
+        self.ctx.rig.start_sine(sine.amplitude_mm * 1e-3, sine.frequency_hz, sine.offset_mm * 1e-3,
+                                cycles=self.total_cycles if self.total_cycles <= MAX_WIRE_CYCLES else 0)
+
+    def motion_fields(self) -> dict[str, RowValue]:
+        sine = self.sine
+        return {"frequency_hz": sine.frequency_hz, "amplitude_mm": sine.amplitude_mm, "offset_mm": sine.offset_mm}
+
+    def wait_motion_done(self) -> None:
         """Let the rig finish its run-out cycle; an abort or a fault ends the wait at once."""
+        if self.total_cycles > MAX_WIRE_CYCLES:
+            return  # an endless sine: the hold stops it
         clock = self.ctx.clock
-        deadline = clock.monotonic() + (1 + RUN_OUT_CYCLES) / self.step.excitation.frequency_hz + 2.0
+        deadline = clock.monotonic() + (1 + RUN_OUT_CYCLES) / self.sine.frequency_hz + 2.0
         while clock.monotonic() < deadline:
             if self.run.stopping:
                 return
@@ -269,11 +299,6 @@ class SineStep(StepProcedure):
             except Exception:  # noqa: BLE001 - an unreadable status ends the run-out wait (the rig is held)
                 return
             clock.sleep(WAVEFORM_POLL_S)
-
-    def _window(self) -> StepWindow:
-        if self.window is None:
-            raise RuntimeError(f"steps[{self.index}]: the recording window is not open")
-        return self.window
 
 
 class SwitchingSineStep(SineStep):
@@ -308,6 +333,8 @@ class SwitchingSineStep(SineStep):
             self.run.check()  # an abort or a rig fault (e.g. the e-stop that refused it) comes first
             raise RunFailed(f"steps[{self.index}].voltage_switch: setting {voltage_v} V (switch {schedule.index}) "
                             f"failed: {type(exc).__name__}: {exc}") from exc
+        if capture is not None:
+            capture.command(voltage_v)
         schedule.record(voltage_v, time_s)
         if self.run.stopping:
             self.run.check()  # an e-stop sent while this command was on its way: safe state at once
@@ -328,8 +355,3 @@ class SwitchingSineStep(SineStep):
         if self.schedule is None:
             raise RuntimeError(f"steps[{self.index}]: the voltage schedule is not set")
         return self.schedule
-
-
-def procedure_for(step: SequenceStep) -> type[StepProcedure]:
-    """The procedure class of a step: by its kind (a sine, with or without switching)."""
-    return SwitchingSineStep if step.voltage_switch is not None else SineStep

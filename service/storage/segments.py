@@ -25,7 +25,10 @@ from pzdrig.service.storage.durable import StoreWriteError, remove_quietly, repl
 log = logging.getLogger(__name__)
 
 SAMPLE_COLUMNS = ("time_s", "sample_counter", "displacement_m", "velocity_m_s", "force_n", "voltage_v",
-                  "damper_temperature_c", "step")
+                  "damper_temperature_c", "step", "stack_voltage_v", "stack_current_a", "displacement_setpoint_m",
+                  "voltage_command_v")
+"""Segment columns in row order. The last four (SAMPLE_MONITOR and the step's command list) came
+with issue 12: a segment written before reads them as nulls."""
 
 SAMPLE_SCHEMA = pa.schema([
     ("time_s", pa.float64()),
@@ -36,6 +39,10 @@ SAMPLE_SCHEMA = pa.schema([
     ("voltage_v", pa.float64()),
     ("damper_temperature_c", pa.float64()),
     ("step", pa.int32()),
+    ("stack_voltage_v", pa.float64()),
+    ("stack_current_a", pa.float64()),
+    ("displacement_setpoint_m", pa.float64()),
+    ("voltage_command_v", pa.float64()),
 ])
 
 SEGMENT_GLOB = "segment-*.parquet"

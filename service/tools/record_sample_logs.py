@@ -22,7 +22,8 @@ from pathlib import Path
 
 from pzdrig.service.exports import iter_csv
 from pzdrig.service.runtime import Service, new_run_id
-from pzdrig.service.sequences import CharacterisationTemplate, InputLagTemplate, Sequence
+from pzdrig.service.sequence_templates import CharacterisationTemplate, InputLagTemplate
+from pzdrig.service.sequences import Sequence
 from pzdrig.service.settings import Settings
 from pzdrig.service.storage.run_store import run_dir
 

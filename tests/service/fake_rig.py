@@ -15,8 +15,10 @@ import json
 import math
 import threading
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 from pzdrig.rig.config import RigLimits
@@ -30,6 +32,31 @@ WALL0_S = 1.7e9          # the fake wall clock = WALL0_S + the fake monotonic cl
 MIN_ADVANCE_S = 1e-6     # a wait or sleep of 0 s still lets time go on, as a real clock does
 SETTLE_S = 0.05          # the fake amplifier settles in this time, s
 MOTION_FREQUENCY_HZ = 2.0  # the fake displacement's frequency (samples only), Hz
+
+
+@dataclass(frozen=True, slots=True)
+class FakeSample:
+    """``rig.records.Sample`` with the monitor's fields (as the contract of issue 12 has them)."""
+
+    counter: int
+    host_time_s: float
+    displacement_m: float
+    velocity_m_s: float
+    force_n: float
+    stack_voltage_v: float = math.nan
+    stack_current_a: float = math.nan
+    displacement_setpoint_m: float = math.nan
+
+
+@dataclass
+class FakeProgress:
+    """``rig.records.SetpointProgress``."""
+
+    state: str
+    points_total: int
+    points_sent: int
+    points_played: int
+    point_period_s: float
 
 
 class FakeClock:
@@ -97,6 +124,14 @@ class FakeRig:
         self._next_sample_s = math.inf
         self._after_sine: dict[int, list[tuple[float, Callable[[], None]]]] = {}
         self.sines = 0
+        self.monitor = False
+        self.stream: np.ndarray | None = None     # the streamed reference, m
+        self.stream_start_s = math.nan            # fake time its first point plays
+        self.stream_period_s = 1e-3
+        self.stream_stopped_at_s: float | None = None
+        self.stream_fault_at_s: float | None = None  # fake time the stream reports FAULT (test)
+        self.play_error: Exception | None = None
+        self.stream_fill_s = 0.01                 # buffer fill before the first point plays, s
 
     # test helpers -------------------------------------------------------------------------------
     def after_sine(self, number: int, delay_s: float, action: Callable[[], None]) -> None:
@@ -122,11 +157,24 @@ class FakeRig:
     def next_due_s(self) -> float:
         return self._next_sample_s if self.streaming and self.rate_hz else math.inf
 
+    def setpoint_at(self, now_s: float) -> float | None:
+        """The streamed reference at ``now_s`` (held at the last point after it), m; None if not streaming."""
+        if self.stream is None:
+            return None
+        end_s = self.stream_stopped_at_s if self.stream_stopped_at_s is not None else math.inf
+        k = int(round((min(now_s, end_s) - self.stream_start_s) / self.stream_period_s))
+        return float(self.stream[min(max(k, 0), len(self.stream) - 1)])
+
     def fire(self, now_s: float) -> None:
         self.counter = (self.counter + 1) % 65536
         phase = 2 * math.pi * MOTION_FREQUENCY_HZ * now_s
-        sample = Sample(self.counter, now_s, 0.01 * math.sin(phase) if self.moving else 0.0,
-                        0.1 * math.cos(phase) if self.moving else 0.0, 100.0 * self.voltage_v)
+        setpoint = self.setpoint_at(now_s)
+        if setpoint is not None:
+            x, v = setpoint, 0.0
+        else:
+            x, v = (0.01 * math.sin(phase), 0.1 * math.cos(phase)) if self.moving else (0.0, 0.0)
+        monitor = (self.voltage_v, 0.001, x) if self.monitor else (math.nan, math.nan, math.nan)
+        sample = FakeSample(self.counter, now_s, x, v, 100.0 * self.voltage_v, *monitor)
         self._next_sample_s = now_s + 1.0 / self.rate_hz
         for listener in self.sample_listeners:
             listener(sample)
@@ -150,9 +198,10 @@ class FakeRig:
     def enable_hydraulics(self) -> None:
         self._log("enable_hydraulics")
 
-    def configure_sampling(self, sample_rate_hz: float) -> None:
-        self._log("configure_sampling", sample_rate_hz)
+    def configure_sampling(self, sample_rate_hz: float, monitor: bool = True) -> None:
+        self._log("configure_sampling", sample_rate_hz, monitor)
         self.rate_hz = sample_rate_hz
+        self.monitor = monitor
         self._next_sample_s = self.clock.now + 1.0 / sample_rate_hz
 
     def set_voltage(self, voltage_v: float) -> None:
@@ -180,17 +229,57 @@ class FakeRig:
         for delay_s, action in self._after_sine.get(self.sines, []):
             self.clock.at(self.clock.now + delay_s, action)
 
+    def play_setpoints(self, displacement_m: np.ndarray, point_period_s: float) -> None:
+        self._log("play_setpoints", len(displacement_m), point_period_s)
+        if self.play_error is not None:
+            raise self.play_error
+        self.stream = np.asarray(displacement_m, dtype=float)
+        self.stream_period_s = point_period_s
+        self.stream_start_s = self.clock.now + self.stream_fill_s
+        self.stream_stopped_at_s = None
+
+    def setpoint_progress(self) -> FakeProgress:
+        total = 0 if self.stream is None else len(self.stream)
+        if self.stream is None:
+            return FakeProgress("IDLE", 0, 0, 0, self.stream_period_s)
+        now = self.clock.now if self.stream_stopped_at_s is None else self.stream_stopped_at_s
+        played = min(total, max(0, int((now - self.stream_start_s) / self.stream_period_s) + 1))
+        if self.stream_fault_at_s is not None and self.clock.now >= self.stream_fault_at_s:
+            state = "FAULT"
+        elif played >= total:
+            state = "DONE"
+        elif self.stream_stopped_at_s is not None:
+            state = "IDLE"
+        else:
+            state = "PLAYING" if played > 0 else "FILLING"
+        return FakeProgress(state, total, total, played, self.stream_period_s)
+
+    def stop_setpoints(self) -> None:
+        self._log("stop_setpoints")
+        if self.stream is not None and self.stream_stopped_at_s is None:
+            self.stream_stopped_at_s = self.clock.now
+
+    @property
+    def streaming_motion(self) -> bool:
+        """The reference still plays (started, not stopped, not past its last point)."""
+        return self.stream is not None and self.setpoint_progress().state in ("FILLING", "PLAYING")
+
     def hold(self) -> None:
         self._log("hold")
         self.moving_until_s = None
+        if self.stream is not None and self.stream_stopped_at_s is None:
+            self.stream_stopped_at_s = self.clock.now
 
     def estop(self, reason: str) -> None:
         self._log("estop", reason)
         self.moving_until_s, self.voltage_v = None, 0.0
+        self.stop_setpoints()
 
     def safe_state(self, reason: str) -> None:
         self._log("safe_state", reason)
         self.moving_until_s, self.voltage_v = None, 0.0
+        if self.stream is not None and self.stream_stopped_at_s is None:
+            self.stream_stopped_at_s = self.clock.now
 
     def status(self) -> RigStatus:
         return RigStatus("RUNNING" if self.moving else "ENABLED_HOLD", 0, 0, 2e7,

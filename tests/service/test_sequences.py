@@ -8,12 +8,10 @@ from pathlib import Path
 import pytest
 from pydantic import ValidationError
 from pzdrig.service.api.errors import limit_of
+from pzdrig.service.sequence_templates import CharacterisationTemplate, FrequencySweepTemplate, VelocitySweepTemplate
 from pzdrig.service.sequences import (
-    CharacterisationTemplate,
-    FrequencySweepTemplate,
     RigEnvelope,
     Sequence,
-    VelocitySweepTemplate,
     check_against_rig,
     link_sample_rate_limit_hz,
     load_sequence_file,

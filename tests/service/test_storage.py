@@ -17,7 +17,7 @@ from pzdrig.service.storage.segments import SAMPLE_COLUMNS, SegmentWriter, read_
 
 
 def _row(i: int, step: int = 0) -> tuple:
-    return (i / 1000.0, i % 65536, 0.001 * i, 0.01, 100.0 + i, 50.0, 25.0, step)
+    return (i / 1000.0, i % 65536, 0.001 * i, 0.01, 100.0 + i, 50.0, 25.0, step, 49.5, 0.01, 0.001 * i, 50.0)
 
 
 def test_database_wal_tokens_hashed_and_audit(tmp_path: Path) -> None:

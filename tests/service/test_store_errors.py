@@ -85,7 +85,7 @@ def test_run_json_on_a_full_disk_reports_and_keeps_the_last_version(tmp_path: Pa
 
 
 def row(i: int, step: int = 0) -> tuple:
-    return (i / 1000.0, i % (1 << 16), 0.001 * i, 0.0, 10.0, 50.0, 40.0, step)
+    return (i / 1000.0, i % (1 << 16), 0.001 * i, 0.0, 10.0, 50.0, 40.0, step, 50.0, 0.0, 0.001 * i, 50.0)
 
 
 def test_segment_write_error_keeps_the_rows_and_a_later_flush_writes_them_without_a_hole(tmp_path: Path) -> None:
@@ -114,7 +114,7 @@ def test_a_dead_segment_flush_thread_is_a_failure_with_its_reason(tmp_path: Path
     errors = Errors()
     writer = SegmentWriter(tmp_path / "samples", flush_period_s=0.05, on_error=errors)
     writer.append(row(0))
-    writer.append(("not a time", 1, 0.0, 0.0, 0.0, 0.0, 0.0, 0))  # a row pyarrow cannot convert
+    writer.append(("not a time", 1, 0.0, 0.0, 0.0, 0.0, 0.0, 0, 0.0, 0.0, 0.0, 0.0))  # a row pyarrow cannot convert
     assert errors.event.wait(5.0)
     assert str(errors.items[0]).startswith("segment writer thread died: ")
     assert not list((tmp_path / "samples").glob("*.parquet"))

@@ -21,6 +21,15 @@ COMMANDS = [
     ("disable_hydraulics", (), 0x101, "0000"),
     ("configure_sampling", (5000,), 0x111, "88130100"),  # 5000 = 0x1388, stream bit 16
     ("configure_sampling", (100, False), 0x111, "64000000"),
+    ("configure_sampling", (5000, True, True), 0x111, "88130300"),  # + monitor_enable bit 17
+    # SETPOINT_CONFIG: 1000 us = 0x03E8, 250 ms = 0x00FA, reset bit 32
+    ("configure_setpoints", (0.001, 0.25), 0x112, "e803fa0001"),
+    ("configure_setpoints", (100e-6, 1.0, False), 0x112, "6400e80300"),
+    # SETPOINT_STREAM: counter 5; byte 1 = end (bit 8) | 3 points << 9 = 0x07; 1.00 mm = 100, -2.50 mm = -250
+    # (0xFF06), 327.67 mm = 32767 (0x7FFF)
+    ("send_setpoints", (5, [0.001, -0.0025, 0.32767], True), 0x113, "0507640006ffff7f"),
+    ("send_setpoints", (255, [0.0]), 0x113, "ff02000000000000"),  # 1 point << 9, no end; unused points 0
+    ("start_stream", (), 0x110, "0400000000000000"),  # waveform_mode 4 STREAM
     # 50.00 mm -> 5000, 20000 N, 1000.0 mm/s -> 10000, 80.0 degC -> 800
     ("configure_limits", (0.05, 20000.0, 1.0, 80.0), 0x120, "8813204e10272003"),
     # mode 1 | 22.00 mm -> 2200 << 4 | 1.000 Hz -> 1000 << 20 | offset 0 << 36 | 10 cycles << 52
@@ -59,6 +68,12 @@ def test_command_frames_are_exact(actuator, peer, method, args, frame_id, data_h
     (lambda a: a.configure_sampling(6000), "sample_rate_hz", "5000"),
     (lambda a: a.configure_sampling(0), "sample_rate_hz", "5000"),
     (lambda a: a.start_sine(float("nan"), 1.0), "amplitude_m", "0.65535"),
+    (lambda a: a.configure_setpoints(50e-6, 0.1), "point_period_s", "0.0001"),
+    (lambda a: a.configure_setpoints(0.001, 2.0), "stream_timeout_s", "1.0"),
+    (lambda a: a.send_setpoints(0, [0.0] * 4), "points in a SETPOINT_STREAM frame", "1…3"),
+    (lambda a: a.send_setpoints(0, []), "points in a SETPOINT_STREAM frame", "1…3"),
+    (lambda a: a.send_setpoints(0, [0.4]), "point_0_m", "0.32767"),
+    (lambda a: a.send_setpoints(256, [0.0]), "setpoint_counter", "255"),
 ])
 def test_out_of_range_commands_name_field_and_limit_and_send_nothing(actuator, peer, call, field, limit):
     with pytest.raises(ValueError) as error:
@@ -129,3 +144,40 @@ def test_short_sample_frame_is_reported_invalid(actuator, peer):
     peer.send(can.Message(arbitration_id=0x180, data=b"\x01\x00\x02", is_extended_id=False))
     assert done.wait(1.0)
     assert "3 data bytes" in reasons[0] and "expected 8" in reasons[0]
+
+
+def test_sample_monitor_is_joined_to_the_sample_of_its_counter(actuator, peer):
+    """SAMPLE_MONITOR (0x181) then SAMPLE (0x180) with the same counter: one handler call with all values;
+    a SAMPLE without its monitor (monitor on) gets NaN and an on_monitor_gap call with the counter."""
+    import math
+
+    received: list[tuple] = []
+    gaps: list[tuple[int, int]] = []
+    done = threading.Event()
+    actuator.on_sample = lambda *values: (received.append(values), done.set() if len(received) == 3 else None)
+    actuator.on_monitor_gap = lambda counter, in_a_row: gaps.append((counter, in_a_row))
+    actuator.configure_sampling(1000, True, True)
+    # counter 7; 60.25 V = 6025 (0x1789); -0.1234 A = -1234 (0xFB2E); setpoint -3.00 mm = -300 (0xFED4)
+    peer.send(can.Message(arbitration_id=0x181, data=bytes.fromhex("070089172efbd4fe"), is_extended_id=False))
+    peer.send(can.Message(arbitration_id=0x180, data=bytes.fromhex("0700d20400000000"), is_extended_id=False))
+    peer.send(can.Message(arbitration_id=0x180, data=bytes.fromhex("0800d20400000000"), is_extended_id=False))
+    peer.send(can.Message(arbitration_id=0x180, data=bytes.fromhex("0900d20400000000"), is_extended_id=False))
+    assert done.wait(1.0)
+    counter, _, displacement_m, _, _, voltage_v, current_a, setpoint_m = received[0]
+    assert (counter, displacement_m) == (7, pytest.approx(0.01234))
+    assert voltage_v == pytest.approx(60.25) and current_a == pytest.approx(-0.1234) and setpoint_m == pytest.approx(-0.003)
+    assert [values[0] for values in received[1:]] == [8, 9]  # the monitor of 7 is not reused
+    assert all(math.isnan(v) for values in received[1:] for v in values[5:])
+    assert gaps == [(8, 1), (9, 2)] and actuator.monitor_gaps == 2
+
+
+def test_setpoint_status_frame_decodes(actuator, peer):
+    got = []
+    done = threading.Event()
+    actuator.on_setpoint_status = lambda status: (got.append(status), done.set())
+    # state 2 PLAYING, last counter 0x2A, free 4000 = 0x0FA0, played 70000 = 0x00011170
+    peer.send(can.Message(arbitration_id=0x201, data=bytes.fromhex("022aa00f70110100"), is_extended_id=False))
+    assert done.wait(1.0)
+    status = got[0]
+    assert (status.state, status.last_counter, status.buffer_free, status.points_played) == ("PLAYING", 42, 4000, 70000)
+    assert actuator.latest_setpoint_status is status

@@ -60,9 +60,9 @@ def test_connect_sends_limits_sampling_and_zeroes_amplifier(channel, peer, beaco
     config = RigConfig(can=CanConfig(interface="virtual", channel=channel), amplifier_url=amplifier.port,
                        sample_rate_hz=5000)
     with Rig.from_config(config) as rig:
-        # 50.00 mm, 20000 N, 1000.0 mm/s, 80.0 degC; then 5000 Hz + stream
+        # 50.00 mm, 20000 N, 1000.0 mm/s, 80.0 degC; then 5000 Hz + stream (bit 16) + monitor (bit 17)
         assert bytes(recv_id(peer, 0x120).data).hex() == "8813204e10272003"
-        assert bytes(recv_id(peer, 0x111).data).hex() == "88130100"
+        assert bytes(recv_id(peer, 0x111).data).hex() == "88130300"
         assert recv_id(peer, 0x100).data[1] == 0  # heartbeat, host idle
         assert amplifier.lines[:3] == ["*IDN?", "VOLT 0.000", "OUTP OFF"]
         snapshot = rig.config_snapshot()

@@ -73,8 +73,9 @@ class SetpointStreamer:
         return self._thread
 
     def start(self) -> None:
-        self._thread = threading.Thread(target=self._run, name="pzdrig-setpoint-streamer", daemon=True)
-        self._thread.start()
+        thread = threading.Thread(target=self._run, name="pzdrig-setpoint-streamer", daemon=True)
+        thread.start()
+        self._thread = thread  # only once alive: the watchdog never sees a thread not yet started
 
     def stop(self, timeout_s: float = 1.0) -> None:
         """End the thread (no end frame, nothing else sent); idempotent, callable from any thread."""

@@ -3,6 +3,7 @@
     python -m pzdrig.control.readme_tables            # print the tables
     python -m pzdrig.control.readme_tables --check    # exit 1 (with a diff) when the README differs
     python -m pzdrig.control.readme_tables --write    # rewrite the README's generated regions
+    python -m pzdrig.control.readme_tables --figures  # also redraw control/docs/*.png
 
 The tables live between ``<!-- generated: NAME -->`` / ``<!-- end generated -->`` lines
 (``control.readme_regions``). The identified models are fitted here from
@@ -307,6 +308,26 @@ def stale_regions(readme: Path = README, tables: dict[str, str] | None = None) -
     }
 
 
+def write_figures(docs_dir: Path = README.parent / "docs", ctx: TableContext | None = None) -> list[Path]:
+    """Redraw the README's figures (PNG; not checked: the bytes depend on matplotlib's version)."""
+    from pzdrig.control.plots import sensitivity_plot
+    from pzdrig.control.validation import validate
+
+    ctx = ctx or TableContext()
+    fig6 = get_scenario("seed-fig6")
+    figures = {
+        "seed-fig6-acc_k_time.png": validate(fig6, None, plots="bytes")["plots"]["acc_k_time"],
+        "seed-fig6-dampers-acc_k_time.png": validate(fig6, ctx.export("tanh"), plots="bytes", sim_pzd=True)[
+            "plots"
+        ]["acc_k_time"],
+        "seed-fig6-sensitivity.png": sensitivity_plot(sensitivity()),
+    }
+    docs_dir.mkdir(parents=True, exist_ok=True)
+    for name, png in figures.items():
+        (docs_dir / name).write_bytes(png)
+    return [docs_dir / n for n in figures]
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         prog="python -m pzdrig.control.readme_tables", description=__doc__.split("\n")[0]
@@ -317,8 +338,13 @@ def main(argv: list[str] | None = None) -> int:
         "--check", action="store_true", help="exit 1 with a diff when the README's tables are stale"
     )
     g.add_argument("--write", action="store_true", help="rewrite the README's generated regions")
+    ap.add_argument("--figures", action="store_true", help="also redraw the PNG figures in control/docs/")
     args = ap.parse_args(argv)
-    tables = render_all()
+    ctx = TableContext()
+    tables = render_all(ctx)
+    if args.figures:
+        for path in write_figures(ctx=ctx):
+            print(f"wrote {path}")
     if args.write:
         args.readme.write_text(replace_regions(args.readme.read_text(), tables))
         print(f"wrote {len(tables)} generated regions into {args.readme}")

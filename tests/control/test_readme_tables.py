@@ -63,7 +63,7 @@ def test_check_reports_a_stale_table(tmp_path, capsys, monkeypatch) -> None:
     import pzdrig.control.readme_tables as rt
 
     tables = {"one": "| a | b |\n|---|---|\n| 1 | 2 |\n"}
-    monkeypatch.setattr(rt, "render_all", lambda: dict(tables))
+    monkeypatch.setattr(rt, "render_all", lambda *_a, **_k: dict(tables))
     readme = tmp_path / "README.md"
     readme.write_text("x\n<!-- generated: one -->\n| a | b |\n|---|---|\n| 1 | 3 |\n<!-- end generated -->\n")
     assert main(["--readme", str(readme), "--check"]) == 1

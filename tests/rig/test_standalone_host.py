@@ -98,3 +98,33 @@ def test_rig_over_socketcand_and_pty(standalone):
         wait_until(lambda: abs(control(cmd="truth")["truth"]["velocity_m_s"]) < 2e-3, 3.0, "actuator still")
     finally:
         rig.close()
+
+
+def test_streamed_reference_and_monitor_over_socketcand(standalone):
+    """play_setpoints through socketcand to ``pzdrig sim-rig``: every point sent is played, the monitor
+    carries the stack voltage and the reference on the sample clock."""
+    info, control = standalone
+    rig = Rig.from_config(standalone_rig_config(info, 1000))
+    rig.connect()
+    try:
+        samples = []
+        rig.add_sample_listener(samples.append)
+        rig.enable_hydraulics()
+        wait_until(lambda: rig.status().state == "ENABLED_HOLD")
+        rig.set_voltage(30.0)
+        rig.wait_voltage_settled(0.5, 2.0)
+        period_s = 1e-3
+        t = np.arange(2000) * period_s
+        points = 0.003 * np.sin(2 * np.pi * 1.5 * t)  # 2 s, ±3 mm, 1.5 Hz
+        rig.play_setpoints(points, period_s)
+        wait_until(lambda: rig.setpoint_progress().state == "DONE", 6.0, "DONE")
+        progress = rig.setpoint_progress()
+        assert progress.points_played == progress.points_sent == len(points)
+        assert rig.faults == [], rig.faults
+        voltage = np.array([s.stack_voltage_v for s in samples[-500:]])
+        reference = np.array([s.displacement_setpoint_m for s in samples])
+        assert voltage.mean() == pytest.approx(30.0, abs=0.3)
+        assert np.nanmax(reference) == pytest.approx(0.003, abs=2e-5) and not np.isnan(reference).any()
+        assert control(cmd="truth")["truth"]["reference_m"] == pytest.approx(round(points[-1], 5), abs=1e-5)
+    finally:
+        rig.close()

@@ -142,8 +142,7 @@ class StepProcedure:
                                 f"before the deadline")
             if now >= next_progress:
                 next_progress = now + PROGRESS_PERIOD_S
-                ctx.recorder.progress(self.index, window)
-                ctx.recorder.emit_gaps()
+                self.report_progress(window)
 
     def stop_recording(self) -> None:
         capture = self.ctx.recorder.capture
@@ -193,6 +192,11 @@ class StepProcedure:
 
     def tick(self, now_s: float) -> None:
         """Called on every wake of the record wait (host monotonic ``now_s``, s)."""
+
+    def report_progress(self, window: StepWindow) -> None:
+        """The run's progress row and the counter gaps' documents (database and file writes)."""
+        self.ctx.recorder.progress(self.index, window)
+        self.ctx.recorder.emit_gaps()
 
     def motion_over(self) -> bool:
         """True when the rig reports the motion finished before the window filled (ends the record wait)."""

@@ -15,7 +15,9 @@ state (0 V).
 from __future__ import annotations
 
 import logging
+from concurrent.futures import Future, ThreadPoolExecutor
 
+from pzdrig.service.engine.capture import StepWindow
 from pzdrig.service.engine.command_player import CommandPlayer, SentCommand
 from pzdrig.service.engine.procedures import (
     LOOP_PERIOD_S,
@@ -45,6 +47,9 @@ class PatternInput(StepProcedure):
         self.first_voltage_v = self.commands[0][1]
         self.first_seq: int | None = None
         self.player: CommandPlayer | None = None
+        self.progress_pool: ThreadPoolExecutor | None = None
+        self.progress_writer: Future[None] | None = None
+        self.progress_error: Exception | None = None
 
     def set_input(self) -> None:
         self.ctx.rig.set_voltage(self.first_voltage_v)
@@ -80,6 +85,37 @@ class PatternInput(StepProcedure):
         player.record(SentCommand(voltage_v, seq, capture.last_time_s if capture else None, late_s))
         if self.run.stopping:
             self.run.check()  # an e-stop sent while this command was on its way: safe state at once
+
+    def report_progress(self, window: StepWindow) -> None:
+        """On a thread of its own: a database or file write (an fsync, tens of ms on a busy disk) must not
+        delay a command. One at a time; the previous one's error is raised here."""
+        if self.progress_writer is not None and not self.progress_writer.done():
+            return
+        self.raise_progress_error()
+        if self.progress_pool is None:
+            self.progress_pool = ThreadPoolExecutor(1, thread_name_prefix=f"step-{self.index}-progress")
+        self.progress_writer = self.progress_pool.submit(super().report_progress, window)
+
+    def raise_progress_error(self) -> None:
+        writer, self.progress_writer = self.progress_writer, None
+        if writer is not None:
+            writer.result()
+
+    def stop_recording(self) -> None:
+        """Also waits for the progress thread; its error is raised by ``finish`` (never over another one)."""
+        super().stop_recording()
+        pool, self.progress_pool = self.progress_pool, None
+        if pool is not None:
+            pool.shutdown(wait=True)
+            try:
+                self.raise_progress_error()
+            except Exception as exc:  # noqa: BLE001 - kept for finish(), which raises it
+                self.progress_error = exc
+
+    def finish(self) -> None:
+        if self.progress_error is not None:
+            raise self.progress_error
+        super().finish()
 
     def document_extra(self) -> Document:
         player = self._player()

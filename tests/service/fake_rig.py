@@ -132,11 +132,17 @@ class FakeRig:
         self.stream_fault_at_s: float | None = None  # fake time the stream reports FAULT (test)
         self.play_error: Exception | None = None
         self.stream_fill_s = 0.01                 # buffer fill before the first point plays, s
+        self.plays = 0
+        self._after_play: dict[int, list[tuple[float, Callable[[], None]]]] = {}
 
     # test helpers -------------------------------------------------------------------------------
     def after_sine(self, number: int, delay_s: float, action: Callable[[], None]) -> None:
         """Run ``action`` ``delay_s`` after the ``number``-th sine command (1-based)."""
         self._after_sine.setdefault(number, []).append((delay_s, action))
+
+    def after_play(self, number: int, delay_s: float, action: Callable[[], None]) -> None:
+        """Run ``action`` ``delay_s`` after the ``number``-th ``play_setpoints`` (1-based)."""
+        self._after_play.setdefault(number, []).append((delay_s, action))
 
     def inject_fault(self, code: str, reason: str) -> None:
         fault = Fault(code, reason, 1.0, "rig", self.clock.time())
@@ -237,6 +243,9 @@ class FakeRig:
         self.stream_period_s = point_period_s
         self.stream_start_s = self.clock.now + self.stream_fill_s
         self.stream_stopped_at_s = None
+        self.plays += 1
+        for delay_s, action in self._after_play.get(self.plays, []):
+            self.clock.at(self.clock.now + delay_s, action)
 
     def setpoint_progress(self) -> FakeProgress:
         total = 0 if self.stream is None else len(self.stream)

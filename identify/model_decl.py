@@ -189,7 +189,7 @@ S = _slots("CommonState", tuple(s.name for s in COMMON_STATE), 0)
 INPUT_PARAMS = (
     ParamDecl("input_lag_s", "s", (1e-4, "1"), (0.5, "1"), (1e-3, "1"), True,
               "first-order lag of the input (0 = none)", fixed=0.0),
-    ParamDecl("input_rate_limit_per_s", "U/s", (0.1, "u_rate"), (1e4, "u_rate"), (1e4, "u_rate"), True,
+    ParamDecl("input_rate_limit_per_s", "U/s", (0.1, "u_rate"), (1e4, "u_rate"), (10.0, "u_rate"), True,
               "rate limit of the effective input (0 = none)", fixed=0.0),
 )
 INPUT_PARAM_NAMES = tuple(p.name for p in INPUT_PARAMS)

@@ -156,3 +156,41 @@ def test_export_carries_the_rate_limit_and_old_exports_load():
     loaded = controller_model_from_dict(_doc(old))
     assert loaded.input_rate_limit_per_s == 0.0
     np.testing.assert_array_equal(loaded.force_trace(t, x, v, u), old.simulate(t, x, v, u))
+
+
+@pytest.mark.parametrize("seed", [3, 4, 5])
+def test_lag_and_rate_limit_identified_with_the_rest(seed):
+    """Viscous c(u) = 1000 + 9000 u with tau = 10 ms and a rate limit of 25 /s (a full swing takes
+    40 ms; the lag shapes its last third), the input square-waving 0 <-> 1 every 0.35 s during a 1 Hz,
+    10 mm sine, 1 % force noise: least squares over all free parameters of the model (c knots, f0, tau,
+    rate) recovers both input parameters within 3 % and c within 1 % (seeds 3, 4, 5: tau 10.08 / 10.23
+    / 10.27 ms, rate 24.99 / 25.16 / 25.11 /s)."""
+    from scipy.optimize import least_squares
+
+    truth = _viscous_linear(input_lag_s=0.01, input_rate_limit_per_s=25.0)
+    t = np.arange(3000) * 1e-3
+    x, v = 0.01 * np.sin(2 * np.pi * t), 0.01 * 2 * np.pi * np.cos(2 * np.pi * t)
+    u = (np.floor(t / 0.35) % 2).astype(float)
+    force = truth.simulate(t, x, v, u)
+    force = force + 0.01 * np.max(np.abs(force)) * np.random.default_rng(seed).standard_normal(len(t))
+    model = DamperModel.create("viscous", SCALES, [0.0, 1.0], dependence={"c": "linear"},
+                               free_inputs=("input_lag_s", "input_rate_limit_per_s"))
+    free = model.free_params()
+
+    def values(z):
+        return {p.name: p.spec.lo * (p.spec.hi / p.spec.lo) ** zi if p.spec.log else p.spec.lo + zi * (p.spec.hi - p.spec.lo)
+                for p, zi in zip(free, z, strict=True)}
+
+    def unit(vals):
+        return np.array([np.log(vals[p.name] / p.spec.lo) / np.log(p.spec.hi / p.spec.lo) if p.spec.log
+                         else (vals[p.name] - p.spec.lo) / (p.spec.hi - p.spec.lo) for p in free])
+
+    def residual(z):
+        return (model.simulate(t, x, v, u, values(z)) - force) / np.max(np.abs(force))
+
+    sol = least_squares(residual, unit(model.values), bounds=(0.0, 1.0), x_scale="jac")
+    fitted = model.with_values(values(sol.x))
+    assert fitted.input_lag_s == pytest.approx(0.01, rel=0.03)
+    assert fitted.input_rate_limit_per_s == pytest.approx(25.0, rel=0.03)
+    assert fitted.values["c[u=0]"] == pytest.approx(1000.0, rel=0.01)
+    assert fitted.values["c[u=1]"] == pytest.approx(10000.0, rel=0.01)

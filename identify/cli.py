@@ -25,6 +25,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--input-lag-s", type=float, default=None,
                    help="first-order lag of the control input (s) to put in the model; default: identified from "
                         "tests whose input changes during the motion, else 0 (constant-input tests cannot identify it)")
+    p.add_argument("--input", choices=("measured", "commanded", "both"), default=None, dest="input_source",
+                   help="per-sample input to fit on: the measured stack voltage (manifest: the input column), the "
+                        "commanded setpoint (input_command), or both; default: measured where recorded")
     p.add_argument("--cv", choices=("frequency", "amplitude", "test"), default=None,  # validation.CV_GROUPINGS
                    help="also cross-validate, leaving out one whole frequency, amplitude, or one test at a time")
     p.set_defaults(func=_identify)
@@ -35,6 +38,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     q.add_argument("--out", required=True, type=Path, metavar="DIR", help="one CSV per test goes here")
     q.add_argument("--json", action="store_true", help="end with one JSON line of the metrics")
     q.add_argument("--data-dir", type=Path, default=None)
+    q.add_argument("--input", choices=("measured", "commanded"), default=None, dest="input_source",
+                   help="per-sample input to predict from (default: measured where recorded)")
     q.set_defaults(func=_predict)
 
 
@@ -51,7 +56,7 @@ def _identify(args: argparse.Namespace) -> int:
         result = run_identification(args.sources, args.model, args.data_dir, args.seed,
                                     progress=lambda f, m: print(f"[{100 * f:5.1f}%] {m}", file=sys.stderr),
                                     holdout=holdout, make_plots=args.plots is not None,
-                                    input_lag_s=args.input_lag_s)
+                                    input_lag_s=args.input_lag_s, input_source=args.input_source)
     except (DataError, ValueError) as exc:
         print("error: " + " ".join(str(exc).splitlines()), file=sys.stderr)  # one line
         return 2
@@ -81,19 +86,19 @@ def _identify(args: argparse.Namespace) -> int:
 
 
 def _predict(args: argparse.Namespace) -> int:
-    import numpy as np
     import pandas as pd
     from pzdrig.identify.dataset import load_sources
     from pzdrig.identify.export import model_from_export
     from pzdrig.identify.jobs import prepare_dataset
-    from pzdrig.identify.metrics import metrics_for_test
+    from pzdrig.identify.metrics import mean_metrics, metrics_for_test
+    from pzdrig.identify.report import metric_lines
 
     try:
         doc = json.loads(Path(args.model_file).read_text())
         if doc.get("schema") != "pzdrig.controller-model/1":
             raise ModelFileError(f"{args.model_file}: field 'schema' is {doc.get('schema')!r}")
         model = model_from_export(doc)
-        dataset = load_sources([args.manifest], args.data_dir)
+        dataset = load_sources([args.manifest], args.data_dir, args.input_source)
         tests = prepare_dataset(dataset)
     except (DataError, ModelFileError, ValueError, KeyError, json.JSONDecodeError) as exc:
         print("error: " + " ".join(str(exc).splitlines()), file=sys.stderr)  # one line
@@ -106,12 +111,9 @@ def _predict(args: argparse.Namespace) -> int:
         pd.DataFrame({"time_s": test.time_s, "force_measured_n": test.force_n, "force_predicted_n": force}).to_csv(
             args.out / f"{name}.csv", index=False)
         rows.append({"test": test.name, **metrics_for_test(test, force)})
-    print(f"{'test':<24} {'1-cycle RMSE/max|F|':>19} {'NRMSE':>7} {'E_t':>6} {'dE/E':>7} {'R2':>6}")
-    for r in rows:
-        print(f"{r['test']:<24} {r['one_cycle_rmse_over_max']:19.4f} {r['nrmse']:7.4f} {r['e_t']:6.3f} "
-              f"{r['energy_error']:+7.3f} {r['r2']:6.3f}")
-    mean = {k: float(np.mean([r[k] for r in rows])) for k in rows[0] if k != "test"}
-    print(f"{'mean':<24} {mean['one_cycle_rmse_over_max']:19.4f} {mean['nrmse']:7.4f}")
+    for line in metric_lines(rows):
+        print(line)
+    mean = mean_metrics(rows)
     print(f"wrote {len(rows)} CSV files to {args.out}")
     if args.json:
         print(json.dumps({"model": doc["model"]["name"], "tests": rows, "mean": mean}))

@@ -1,8 +1,8 @@
 """Test records and the readers that produce them: dataset manifests (TOML) and pzdrig run directories.
 
-A ``TestRecord`` is one sinusoidal test at one control level, in SI: time_s, displacement_m,
-velocity_m_s (None when not measured), force_n, input_u (the control input per sample, V or A),
-damper_temperature_c (per sample or None). Readers check the raw data (see ``quality``) and raise
+A ``TestRecord`` is one record (a sine at one control level, a step or a random record), in SI: time_s,
+displacement_m, velocity_m_s (None when not measured), force_n, input_u (the control input per sample,
+V or A: measured or commanded, ``provenance["input_source"]``), damper_temperature_c (per sample or None). Readers check the raw data (see ``quality``) and raise
 ``DataError`` naming the file, the column and the problem.
 """
 
@@ -19,6 +19,7 @@ from pzdrig.identify import tables
 from pzdrig.identify.errors import DataError
 from pzdrig.identify.manifest_spec import parse_manifest
 from pzdrig.identify.quality import check_raw_record
+from pzdrig.identify.run_inputs import MONITOR_COLUMNS, step_inputs
 from pzdrig.identify.run_meta import read_run_meta
 from pzdrig.identify.tables import numeric_column, read_document, read_parquet, read_table
 
@@ -79,12 +80,31 @@ def _to_si(values: np.ndarray, factor: float, unit: str, column: str, source: st
     return scaled
 
 
-def load_manifest(manifest_path: str | Path) -> Dataset:
+def _manifest_inputs(arrays: dict[str, np.ndarray], level: float | None, source: str | None, where: str,
+                     n: int) -> list[tuple[str, np.ndarray]]:
+    """[(label, input per sample)]: the ``input`` column is the measured input, ``input_command`` the
+    commanded one; ``source`` picks (``run_inputs.INPUT_SOURCES``; None: measured, else commanded, else the
+    test's constant ``input``)."""
+    found = {"measured": arrays.get("input"), "commanded": arrays.get("input_command")}
+    if source in ("measured", "commanded"):
+        if found[source] is None:
+            role = "input" if source == "measured" else "input_command"
+            raise DataError(where, role, f"the {source} input was asked for, but [format] columns name no '{role}'")
+        return [(source, found[source])]
+    present = [(k, v) for k, v in found.items() if v is not None]
+    if present:
+        return present if source == "both" else present[:1]
+    return [("constant", np.full(n, level))]
+
+
+def load_manifest(manifest_path: str | Path, input_source: str | None = None) -> Dataset:
     """Read a dataset manifest (TOML) and every test it lists; paths are relative to the manifest.
 
-    Required: ``[input]`` name/unit, ``[format]`` kind/columns/units, ``[[tests]]`` file/input
-    (optional amplitude_mm, frequency_hz). Columns may be named with their role (time, displacement,
-    velocity, force, input, temperature); a ``[format.roles]`` table maps other names to roles.
+    Required: ``[input]`` name/unit, ``[format]`` kind/columns/units, ``[[tests]]`` file and input
+    (the test's constant level; optional with an input column; optional amplitude_mm, frequency_hz).
+    Columns may be named with their role (time, displacement, velocity, force, input (measured, per
+    sample), input_command (commanded, per sample), temperature); a ``[format.roles]`` table maps other
+    names to roles. ``input_source`` (else ``[input] fit_on``): which input to fit on (``_manifest_inputs``).
     Test files must lie inside the manifest's folder; size limits: ``identify.tables``.
     """
     path = Path(manifest_path)
@@ -105,29 +125,32 @@ def load_manifest(manifest_path: str | Path) -> Dataset:
                   for role, col in spec.role_to_column.items()}
         n = len(arrays["time"])
         digest = sha256_of(test.path)
-        record = TestRecord(
-            name=Path(test.file).stem,
-            time_s=arrays["time"],
-            displacement_m=arrays["displacement"],
-            velocity_m_s=arrays.get("velocity"),
-            force_n=arrays["force"],
-            input_u=arrays.get("input", np.full(n, test.level)),
-            input_name=spec.input_name,
-            input_unit=spec.input_unit,
-            amplitude_m=test.amplitude_m,
-            frequency_hz=test.frequency_hz,
-            damper_temperature_c=arrays.get("temperature"),
-            source=str(test.path),
-            provenance={"file": test.file, "sha256": digest},
-            nominal_input=test.level,
-        )
-        check_raw_record(record)
-        tests.append(record)
+        inputs = _manifest_inputs(arrays, test.level, input_source or spec.input_source, str(test.path), n)
+        for label, input_u in inputs:
+            record = TestRecord(
+                name=Path(test.file).stem + (f"/{label}" if len(inputs) > 1 else ""),
+                time_s=arrays["time"],
+                displacement_m=arrays["displacement"],
+                velocity_m_s=arrays.get("velocity"),
+                force_n=arrays["force"],
+                input_u=input_u,
+                input_name=spec.input_name,
+                input_unit=spec.input_unit,
+                amplitude_m=test.amplitude_m,
+                frequency_hz=test.frequency_hz,
+                damper_temperature_c=arrays.get("temperature"),
+                source=str(test.path),
+                provenance={"file": test.file, "sha256": digest, "input_source": label},
+                nominal_input=test.level,
+            )
+            check_raw_record(record)
+            tests.append(record)
         provenance.append({"manifest": str(path), "file": test.file, "sha256": digest})
     return Dataset(tests=tests, input_name=spec.input_name, input_unit=spec.input_unit, provenance=provenance)
 
 
-RUN_COLUMNS = ("time_s", "displacement_m", "velocity_m_s", "force_n", "voltage_v", "damper_temperature_c", "step")
+RUN_COLUMNS = ("time_s", "displacement_m", "velocity_m_s", "force_n", "voltage_v", "damper_temperature_c", "step",
+               *MONITOR_COLUMNS)
 RUN_REQUIRED = ("time_s", "displacement_m", "force_n", "step")
 
 
@@ -163,7 +186,8 @@ def _read_segments(run_path: Path) -> pd.DataFrame:
         if rows > tables.MAX_ROWS:
             raise DataError(str(seg), None, f"the run's segments up to this one hold {rows} rows, above the "
                                             f"limit of {tables.MAX_ROWS} rows")
-        frame = pd.DataFrame({col: numeric_column(raw, col, str(seg)) for col in RUN_COLUMNS if col in raw.columns})
+        frame = pd.DataFrame({col: numeric_column(raw, col, str(seg), allow_nan=col in MONITOR_COLUMNS)
+                              for col in RUN_COLUMNS if col in raw.columns})
         step = frame["step"].to_numpy()
         if np.any(step != np.round(step)) or np.any(np.abs(step) > 2**31):
             row = int(np.argmax((step != np.round(step)) | (np.abs(step) > 2**31)))
@@ -173,8 +197,9 @@ def _read_segments(run_path: Path) -> pd.DataFrame:
     return pd.concat(frames, ignore_index=True)
 
 
-def load_run(run_dir: str | Path) -> Dataset:
-    """Read a pzdrig run directory (run.json + samples/segment-*.parquet), one TestRecord per step."""
+def load_run(run_dir: str | Path, input_source: str | None = None) -> Dataset:
+    """Read a pzdrig run directory (run.json + samples/segment-*.parquet), one TestRecord per step (two
+    with ``input_source="both"`` where the step has both inputs); the input: ``identify.run_inputs``."""
     run_path = Path(run_dir)
     src = str(run_path / "run.json")
     meta_doc = read_run_meta(run_path)
@@ -184,63 +209,66 @@ def load_run(run_dir: str | Path) -> Dataset:
     for step_index, group in samples.groupby("step", sort=True):
         step_index = int(step_index)
         meta = meta_doc.steps.get(step_index, {})
-        n = len(group)
-        voltage = (group["voltage_v"].to_numpy(float) if "voltage_v" in group
-                   else np.full(n, float(meta.get("voltage_v", np.nan))))
-        record = TestRecord(
-            name=f"{run_id}/step{step_index:03d}",
-            time_s=group["time_s"].to_numpy(float),
-            displacement_m=group["displacement_m"].to_numpy(float),
-            velocity_m_s=group["velocity_m_s"].to_numpy(float) if "velocity_m_s" in group else None,
-            force_n=group["force_n"].to_numpy(float),
-            input_u=voltage,
-            input_name="voltage",
-            input_unit="V",
-            amplitude_m=float(meta["amplitude_mm"]) * 1e-3 if "amplitude_mm" in meta else None,
-            frequency_hz=float(meta["frequency_hz"]) if "frequency_hz" in meta else None,
-            damper_temperature_c=(group["damper_temperature_c"].to_numpy(float)
-                                  if "damper_temperature_c" in group else None),
-            source=f"{run_path}/samples (step {step_index})",
-            provenance={"run_id": run_id, "step": step_index},
-            nominal_input=float(meta["voltage_v"]) if "voltage_v" in meta else None,
-        )
-        if "voltage_v" in meta and "voltage_v" not in group:
-            record.input_u = np.full(n, float(meta["voltage_v"]))
-        if meta.get("voltage_commands"):
-            # a step that switched the voltage during the motion: the input is the commanded setpoint
-            # (the measured voltage_v column is the amplifier poll, too coarse in time for the input lag)
-            record.input_u = commanded_input(record.time_s, meta["voltage_commands"], src, step_index)
-            record.provenance["input_source"] = "voltage_commands"
-        check_raw_record(record)
-        tests.append(record)
+        time_s = group["time_s"].to_numpy(float)
+        doc_commands = (commanded_input(time_s, meta["voltage_commands"], src, step_index)
+                        if meta.get("voltage_commands") else None)
+        inputs = step_inputs(group, time_s, doc_commands, input_source, f"{run_path}/samples (step {step_index})")
+        if not inputs:
+            inputs = [("voltage_v", np.full(len(group), float(meta.get("voltage_v", np.nan))))]
+        for label, input_u in inputs:
+            suffix = f"/{label}" if len(inputs) > 1 else ""
+            record = TestRecord(
+                name=f"{run_id}/step{step_index:03d}{suffix}",
+                time_s=time_s,
+                displacement_m=group["displacement_m"].to_numpy(float),
+                velocity_m_s=group["velocity_m_s"].to_numpy(float) if "velocity_m_s" in group else None,
+                force_n=group["force_n"].to_numpy(float),
+                input_u=np.asarray(input_u, float),
+                input_name="voltage",
+                input_unit="V",
+                amplitude_m=float(meta["amplitude_mm"]) * 1e-3 if "amplitude_mm" in meta else None,
+                frequency_hz=float(meta["frequency_hz"]) if "frequency_hz" in meta else None,
+                damper_temperature_c=(group["damper_temperature_c"].to_numpy(float)
+                                      if "damper_temperature_c" in group else None),
+                source=f"{run_path}/samples (step {step_index})",
+                provenance={"run_id": run_id, "step": step_index, "input_source": label,
+                            **{k: meta[k] for k in ("motion", "input") if isinstance(meta.get(k), dict)}},
+                nominal_input=float(meta["voltage_v"]) if "voltage_v" in meta else None,
+            )
+            if label == "commanded" and doc_commands is not None and "voltage_command_v" not in group:
+                record.provenance["input_source"] = "voltage_commands"
+            check_raw_record(record)
+            tests.append(record)
     if not tests:
         raise DataError(str(run_path / "samples"), None, "the segment files hold no samples")
     return Dataset(tests=tests, input_name="voltage", input_unit="V",
                    provenance=[{"run_id": run_id, "path": str(run_path)}])
 
 
-def _load_source(source: str | Path, data_dir: Path | None) -> Dataset:
+def _load_source(source: str | Path, data_dir: Path | None, input_source: str | None = None) -> Dataset:
     path = Path(source)
     if path.is_file() and path.suffix == ".toml":
-        return load_manifest(path)
+        return load_manifest(path, input_source)
     if path.is_dir() and (path / "run.json").is_file():
-        return load_run(path)
+        return load_run(path, input_source)
     if path.is_dir() and (path / "manifest.toml").is_file():
-        return load_manifest(path / "manifest.toml")
+        return load_manifest(path / "manifest.toml", input_source)
     if data_dir is not None and (Path(data_dir) / "runs" / str(source) / "run.json").is_file():
-        return load_run(Path(data_dir) / "runs" / str(source))
+        return load_run(Path(data_dir) / "runs" / str(source), input_source)
     where = f" (nor a run id in {Path(data_dir) / 'runs'})" if data_dir else ""
     raise DataError(str(source), None, f"not a manifest (.toml), run directory or run id{where}")
 
 
-def load_sources(sources: list[str | Path], data_dir: Path | None = None) -> Dataset:
-    """Load manifests (``*.toml``), run directories, or run ids (looked up in ``data_dir/runs``)."""
+def load_sources(sources: list[str | Path], data_dir: Path | None = None, input_source: str | None = None) -> Dataset:
+    """Load manifests (``*.toml``), run directories, or run ids (looked up in ``data_dir/runs``);
+    ``input_source``: which per-sample input to fit on (``identify.run_inputs.INPUT_SOURCES``; None: the
+    manifest's ``[input] fit_on``, else measured where present, else commanded)."""
     if not sources:
         raise DataError("<sources>", None, "no manifest or run given")
     parts: list[Dataset] = []
     for source in sources:
         try:
-            parts.append(_load_source(source, data_dir))
+            parts.append(_load_source(source, data_dir, input_source))
         except OSError as exc:  # a path the OS cannot look up or read (name too long, permission)
             raise DataError(str(source), None, f"cannot read it ({exc.strerror or exc})") from None
     units = {(p.input_name, p.input_unit) for p in parts}

@@ -13,11 +13,23 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
+from pzdrig.identify.fit_start import (
+    fit_level,
+    global_start,
+    local_fit,
+    range_knots,
+    scan_lag,
+    set_substep_reference,
+)
+from pzdrig.identify.input_lag import lag_from_fit
 from pzdrig.identify.models import DamperModel, Scales
 from pzdrig.identify.preprocess import PreparedTest
-from pzdrig.identify.problem import Problem, build_windows, dvalue_dunit, from_unit
-from scipy.optimize import differential_evolution, least_squares
+from pzdrig.identify.problem import Problem, dvalue_dunit, dynamics_param, from_unit
+from pzdrig.identify.windows import record_windows
 from threadpoolctl import threadpool_limits
+
+__all__ = ["FitResult", "ParamEstimate", "data_scales", "fit", "global_start", "local_fit", "set_substep_reference",
+           "summarise"]
 
 if TYPE_CHECKING:
     from pzdrig.identify.input_lag import InputLagFit
@@ -77,151 +89,104 @@ def data_scales(tests: list[PreparedTest]) -> Scales:
                   displacement_m=max(float(np.max(np.abs(t.displacement_m))) for t in tests))
 
 
-def local_fit(problem: Problem, z0: np.ndarray, max_nfev: int = 200) -> tuple[np.ndarray, float]:
-    """Bounded trust-region least squares from the unit-box start z0 (at most ``max_nfev`` evaluations):
-    (solution in the unit box, cost = sum of squared residuals)."""
-    if len(z0) == 0:
-        return z0, problem.cost(z0)
-    res = least_squares(problem.residuals, np.clip(z0, 0.0, 1.0), jac=problem.jacobian, bounds=(0.0, 1.0),
-                        method="trf", x_scale=1.0, max_nfev=max_nfev, ftol=1e-8, xtol=1e-8, gtol=1e-8)
-    return res.x, float(2 * res.cost)
-
-
-def _global_search(problem: Problem, seed: int, popsize: int, maxiter: int, z0: np.ndarray) -> np.ndarray:
-    res = differential_evolution(problem.cost, [(0.0, 1.0)] * len(z0), seed=seed, popsize=popsize,
-                                 maxiter=maxiter, tol=1e-8, polish=False, init="sobol", x0=z0,
-                                 mutation=(0.5, 1.0), recombination=0.9)
-    return res.x
-
-
-def set_substep_reference(model: DamperModel, values: dict[str, float]) -> None:
-    """Freeze the sub-step count while fitting at 1.5x the current rate (keeps residuals smooth)."""
-    model.substep_rate_ref = 0.0
-    trial = model.with_values({**model.values, **values})
-    rates = []
-    for u in model.levels:
-        if model.name in ("spencer", "spencer-scaled"):
-            get = trial.base_value
-            # spencer-scaled: the rate at X = x_ref, V = v_ref; the kernel scales it to each motion
-            rates.append((get("k0", u) + get("alpha", u) * get("A", u)) / (get("c0", u) + get("c1", u)))
-        elif model.name == "bouc-wen" and trial.base_value("n", u) != 2.0:
-            rates.append(trial.base_value("A", u))
-    model.substep_rate_ref = 1.5 * max(rates) if rates else 0.0
-
-
-def _fit_level(name: str, tests: list[PreparedTest], scales: Scales, fixed: dict | None, lag: float,
-               starts: list[dict[str, float]], seed: int, de: bool, popsize: int, maxiter: int,
-               points_per_cycle: int) -> tuple[dict[str, float], float]:
-    """Constant-parameter fit on one level's tests; returns (values, cost)."""
-    model = DamperModel.create(name, scales, [tests[0].level], dependence={}, fixed=fixed, input_lag_s=lag)
-    candidates = [model.values] + starts
-    if de:
-        coarse = Problem(model, build_windows(tests, points_per_cycle=max(40, points_per_cycle // 3),
-                                              eval_cycles=1))
-        set_substep_reference(model, model.values)
-        z0 = coarse.unit_of(model.values)
-        candidates.append(coarse.values(_global_search(coarse, seed, popsize, maxiter, z0)))
-    problem = Problem(model, build_windows(tests, points_per_cycle=points_per_cycle))
-    best: tuple[dict[str, float], float] | None = None
-    for start in candidates:
-        set_substep_reference(model, start)
-        z, cost = local_fit(problem, problem.unit_of(start), max_nfev=60)
-        if best is None or cost < best[1]:
-            best = (problem.values(z), cost)
-    assert best is not None
-    return best
+def _dynamics_params(model: DamperModel, tests: list[PreparedTest], input_lag_s: float | None) -> list:
+    """The input dynamics to fit with the rest: the lag unless given, and the rate limit where the model
+    has one; none when no record's input changes (constant inputs cannot identify them)."""
+    if not any(t.input_varies for t in tests):
+        return []
+    span = max(float(np.ptp(t.input_u)) for t in tests) or 1.0
+    names = ([] if input_lag_s is not None else ["input_lag_s"])
+    if hasattr(model, "input_rate_limit_per_s") and "input_rate_limit_per_s" not in (model.fixed or {}):
+        names.append("input_rate_limit_per_s")
+    return [dynamics_param(n, span) for n in names]
 
 
 def fit(model_name: str, tests: list[PreparedTest], seed: int = 0, dependence: dict[str, str] | None = None,
         fixed: dict[str, float] | None = None, input_lag_s: float | None = None, de_popsize: int = 8,
         de_maxiter: int = 40, points_per_cycle: int = 200,
         progress: Callable[[float, str], None] | None = None) -> FitResult:
-    """Fit ``model_name`` per level (DE on the top level, then least squares level by level, each
-    started from its neighbour), then one global model across all levels (least squares).
+    """One global fit of ``model_name`` over every record, whatever its kind (``identify.record_kind``):
+    sines by their steady cycles, step and random records by chunks (``identify.windows``), each record
+    weighted to count the same.
 
-    Tests whose input varies within the record (``PreparedTest.input_varies``) are kept out of that fit;
-    when there are any and ``input_lag_s`` is None, the input lag is identified from them afterwards
-    (``identify.input_lag``; ``FitResult.input_lag``). A given ``input_lag_s`` is used as it is (None and
-    no varying-input test: 0, i.e. no lag).
+    Start: per-level fits of the constant-input sines (DE on the top level, then least squares level by
+    level, each from its neighbour), the model's levels being theirs; without such tests, one
+    constant-parameter fit over every record (DE, then least squares) and ``fit_start.RANGE_KNOTS``
+    knots over the observed input range. Then least squares across all records; where some record's
+    input changes, the input lag (unless ``input_lag_s`` is given) and the rate limit (where the model
+    has one) are fitted with the rest, the lag started from a grid scan (``FitResult.input_lag``).
 
     BLAS runs single-threaded during the fit: the Jacobians are a few thousand x tens, where a thread
     pool costs more than it gains (an SVD took 20..130 ms instead of < 1 ms on 2 cores; same result)."""
-    constant = [t for t in tests if not t.input_varies]
-    varying = [t for t in tests if t.input_varies]
-    if not constant:
-        raise ValueError("every test's input varies within its record: the model needs constant-input tests "
-                         f"(levels) to fit its parameters; tests: {[t.name for t in tests]}")
+    if not tests:
+        raise ValueError("no tests to fit")
     with threadpool_limits(limits=1, user_api="blas"):
-        result = _fit(model_name, constant, seed, dependence, fixed, input_lag_s or 0.0, de_popsize, de_maxiter,
-                      points_per_cycle, progress)
-        if varying and input_lag_s is None:
-            from pzdrig.identify.input_lag import fit_input_lag
+        return _fit(model_name, tests, seed, dependence, fixed, input_lag_s, de_popsize, de_maxiter,
+                    points_per_cycle, progress)
 
-            lag = fit_input_lag(result.model, varying)
-            if lag is None:
-                result.warnings.append(f"input lag: not identified by the varying-input tests "
-                                       f"{[t.name for t in varying]} (the force error changes < 2 % with it)")
-            else:
-                result.model.input_lag_s = lag.tau_s
-                result.input_lag = lag
-                if lag.at_bound:
-                    result.warnings.append(f"input lag: {lag.tau_s:.4g} s is at a bound of its search range")
-        return result
+
+def _start(model_name: str, tests: list[PreparedTest], scales: Scales, fixed: dict[str, float] | None, lag: float,
+           seed: int, de_popsize: int, de_maxiter: int, points_per_cycle: int,
+           report: Callable[[float, str], None]) -> tuple[list[float], dict[float, dict[str, float]]]:
+    """(levels of the model, per-level start values)."""
+    constant = [t for t in tests if t.kind == "sine" and not t.input_varies]
+    if not constant:
+        report(0.0, f"{model_name}: constant-parameter fit over {len(tests)} records")
+        # a start only: half the DE budget (the global fit follows over every chunk)
+        values, _cost = fit_level(model_name, tests, scales, fixed, lag, [], seed, de=True, popsize=de_popsize,
+                                  maxiter=max(1, de_maxiter // 2), points_per_cycle=points_per_cycle)
+        levels = range_knots(tests)
+        return levels, {u: dict(values) for u in levels}
+    levels = sorted({t.level for t in constant})
+    per_level: dict[float, dict[str, float]] = {}
+    previous: list[dict[str, float]] = []
+    for i, u in enumerate(levels[::-1]):
+        report(0.6 * i / len(levels), f"{model_name}: fitting level u={u:g}")
+        values, _cost = fit_level(model_name, [t for t in constant if t.level == u], scales, fixed, lag,
+                                  previous, seed + i, de=(i == 0), popsize=de_popsize, maxiter=de_maxiter,
+                                  points_per_cycle=points_per_cycle)
+        per_level[u] = values
+        previous = [values]
+    return levels, per_level
 
 
 def _fit(model_name: str, tests: list[PreparedTest], seed: int, dependence: dict[str, str] | None,
-         fixed: dict[str, float] | None, input_lag_s: float, de_popsize: int, de_maxiter: int,
+         fixed: dict[str, float] | None, input_lag_s: float | None, de_popsize: int, de_maxiter: int,
          points_per_cycle: int, progress: Callable[[float, str], None] | None) -> FitResult:
     started = time.perf_counter()
     report = progress or (lambda _f, _m: None)
     scales = data_scales(tests)
-    levels = sorted({t.level for t in tests})
-    by_level = {u: [t for t in tests if t.level == u] for u in levels}
-    per_level: dict[float, dict[str, float]] = {}
-    previous: list[dict[str, float]] = []
-    order = levels[::-1]
-    for i, u in enumerate(order):
-        report(0.8 * i / len(order), f"{model_name}: fitting level u={u:g}")
-        values, _cost = _fit_level(model_name, by_level[u], scales, fixed, input_lag_s, previous, seed + i,
-                                   de=(i == 0), popsize=de_popsize, maxiter=de_maxiter,
-                                   points_per_cycle=points_per_cycle)
-        per_level[u] = values
-        previous = [values]
-    report(0.8, f"{model_name}: global fit over {len(levels)} levels")
-    model = DamperModel.create(model_name, scales, levels, dependence=dependence, fixed=fixed,
-                               input_lag_s=input_lag_s)
-    problem = Problem(model, build_windows(tests, points_per_cycle=points_per_cycle))
+    lag = input_lag_s or 0.0
+    levels, per_level = _start(model_name, tests, scales, fixed, lag, seed, de_popsize, de_maxiter,
+                               points_per_cycle, report)
+    report(0.6, f"{model_name}: global fit over {len(tests)} records, {len(levels)} levels")
+    model = DamperModel.create(model_name, scales, levels, dependence=dependence, fixed=fixed, input_lag_s=lag)
+    windows = record_windows(tests, points_per_cycle=points_per_cycle)
+    problem = Problem(model, windows)
     start = global_start(model, per_level)
     set_substep_reference(model, start)
-    z, cost = local_fit(problem, problem.unit_of(start))
+    dynamics = _dynamics_params(model, tests, input_lag_s)
+    # with input dynamics to follow, this stage only needs the input dependence roughly
+    z, cost = local_fit(problem, problem.unit_of(start), max_nfev=40 if dynamics else 200)
+    if dynamics:
+        values = problem.values(z)
+        report(0.8, f"{model_name}: input dynamics with the rest")
+        if input_lag_s is None:
+            model.input_lag_s = scan_lag(model, windows, values)
+        problem = Problem(model, windows, dynamics)
+        z, cost = local_fit(problem, problem.unit_of(values))
     values = problem.values(z)
     set_substep_reference(model, values)
     z, cost = local_fit(problem, z, max_nfev=30)
-    model.values = problem.values(z)
+    problem.apply(z)
     result = summarise(problem, z, seed, time.perf_counter() - started)
     result.per_level = {u: dict(v) for u, v in per_level.items()}
     result.tests = [t.name for t in tests]
+    if dynamics and input_lag_s is None:
+        lag_from_fit(result, problem, tests)
     model.substep_rate_ref = 0.0
     report(1.0, f"{model_name}: done")
     return result
-
-
-def global_start(model: DamperModel, per_level: dict[float, dict[str, float]]) -> dict[str, float]:
-    """Start values of the input-dependent fit from the per-level fits: the median of a constant
-    parameter, the per-level series interpolated (piecewise) or polynomial-fitted at each knot."""
-    start: dict[str, float] = {}
-    levels = sorted(per_level)
-    for p in model.free_params():
-        series = np.array([per_level[u][p.base] for u in levels])
-        if p.knot is None:
-            start[p.name] = float(np.median(series))
-        elif model.dependence[p.base] == "piecewise":
-            start[p.name] = float(np.interp(p.knot, levels, series))
-        else:
-            deg = min(len(levels) - 1, len(model.knots_of(p.base)) - 1)
-            coef = np.polyfit(levels, series, deg)
-            start[p.name] = float(np.clip(np.polyval(coef, p.knot), p.spec.lo, p.spec.hi))
-    return start
 
 
 def summarise(problem: Problem, z: np.ndarray, seed: int, fit_time_s: float) -> FitResult:

@@ -2,24 +2,32 @@
 response (the kernels filter u by tau before the parameters see it, `identify.kernels.step`).
 
 Constant-input tests cannot identify tau: with u constant the model's force does not depend on it. A
-test whose input changes while the damper moves (a current or voltage step or square wave during the
-sine; the input column of the file carries it per sample) can. Those tests are kept out of the main
-fit (their level is not one input value) and used here afterwards: with every other parameter at its
-fitted value, tau minimises the squared force error of their steady cycles (each test's residuals
-divided by its max |F| and sqrt(n), as in the main fit), searched in log tau over ``TAU_BOUNDS_S``.
-Its standard error comes from the Gauss-Newton curvature with the residuals' AR(p) noise model
-(`identify.uncertainty.ar_sandwich_covariance`), its 95 % interval from the profile of the cost.
+record whose input changes while the damper moves (steps, a square wave, a random input; the input
+column of the file carries it per sample) can. ``identify.fitting.fit`` fits tau with every other
+parameter over all records; ``lag_from_fit`` turns that estimate (standard error and 95 % interval
+from the fit's AR(p) sandwich covariance) into an ``InputLagFit`` and checks that the varying-input
+records identify it (their error falls by at least ``MIN_GAIN`` against no lag).
+
+``fit_input_lag`` (tau alone with the other parameters fixed, searched in log tau over
+``TAU_BOUNDS_S``, profile interval) serves ``lag_implied_by``: the lag another force (e.g. a
+simulator's noise-free truth) implies for a fitted model.
 """
 
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
+from pzdrig.identify.fit_start import varying_cost
 from pzdrig.identify.models import DamperModel
 from pzdrig.identify.preprocess import PreparedTest
 from pzdrig.identify.uncertainty import ar_sandwich_covariance
 from scipy.optimize import brentq, minimize_scalar
+
+if TYPE_CHECKING:
+    from pzdrig.identify.fitting import FitResult
+    from pzdrig.identify.problem import Problem
 
 TAU_BOUNDS_S = (1e-4, 0.5)
 MIN_GAIN = 0.02  # tau is identified only if it lowers the cost by at least 2 % against tau at its bounds
@@ -114,3 +122,23 @@ def lag_implied_by(model: DamperModel, tests: list[PreparedTest], forces: list[n
     swapped = [replace(t, force_n=np.asarray(f, float)) for t, f in zip(tests, forces, strict=True)
                if t.input_varies]
     return fit_input_lag(model, swapped)
+
+
+def lag_from_fit(result: FitResult, problem: Problem, tests: list[PreparedTest]) -> None:
+    """Set ``result.input_lag`` from the fitted ``input_lag_s`` estimate, or, when the varying-input
+    records' error falls by less than MIN_GAIN against no lag, warn and set the model's lag to 0."""
+    est = next(e for e in result.estimates if e.name == "input_lag_s")
+    model = result.model
+    names = [t.name for t in tests if t.input_varies]
+    c_fit = varying_cost(model, problem.windows, model.values, input_lag_s=est.value)
+    c_zero = varying_cost(model, problem.windows, model.values, input_lag_s=0.0)
+    if c_fit > (1.0 - MIN_GAIN) * c_zero:
+        result.warnings.append(f"input lag: not identified by the varying-input tests {names} (the force error "
+                               f"changes < {100 * MIN_GAIN:.0f} % with it; fitted {est.value:.3g} s, set to 0)")
+        model.input_lag_s = 0.0
+        return
+    result.input_lag = InputLagFit(tau_s=est.value, stderr_s=est.stderr, ci95_s=tuple(est.ci95), cost=c_fit,
+                                   cost_without_lag=c_zero, rmse_over_max=float(np.sqrt(c_fit / max(len(names), 1))),
+                                   tests=names, at_bound=est.at_bound)
+    if est.at_bound:
+        result.warnings.append(f"input lag: {est.value:.4g} s is at a bound of its search range")

@@ -12,7 +12,8 @@ from pzdrig.identify.export import build_export
 from pzdrig.identify.fitting import FitResult, fit
 from pzdrig.identify.models import MODEL_NAMES
 from pzdrig.identify.plots import c_eq_png, loops_png
-from pzdrig.identify.preprocess import PreparedTest, input_span, prepare
+from pzdrig.identify.prepare_records import prepare_record
+from pzdrig.identify.preprocess import PreparedTest, input_span
 from pzdrig.identify.report import fit_report
 from pzdrig.identify.summary import level_summaries
 from pzdrig.identify.validation import compare_models, default_holdout, evaluate, predict, split
@@ -45,21 +46,28 @@ class IdentificationResult:
 
 
 def prepare_dataset(dataset: Dataset) -> list[PreparedTest]:
-    """Prepare every test; a test whose input changes within it (by > 10 % of the levels' span) is marked
-    ``input_varies`` (see identify.input_lag)."""
+    """Prepare every test by its kind (``identify.prepare_records``); a test whose input changes within it
+    (by > 10 % of the levels' span) is marked ``input_varies`` (it identifies the input dynamics)."""
     span = input_span([record.level for record in dataset.tests])
-    return [prepare(record, input_span=span) for record in dataset.tests]
+    return [prepare_record(record, input_span=span) for record in dataset.tests]
+
+
+def cycle_tests(tests: list[PreparedTest]) -> list[PreparedTest]:
+    """The constant-input sines (c_eq table, summaries), else every test."""
+    return [t for t in tests if t.kind == "sine" and not t.input_varies] or tests
 
 
 def run_identification(sources: list[str | Path], model: str, data_dir: Path | None = None, seed: int = 0,
                        progress: Callable[[float, str], None] | None = None,
                        holdout: tuple[str, float] | None = None, make_plots: bool = True,
-                       **fit_kwargs) -> IdentificationResult:
+                       input_source: str | None = None, **fit_kwargs) -> IdentificationResult:
     """Identify ``model`` (one of MODEL_CHOICES) from manifests / run dirs / run ids.
 
     ``holdout=("frequency", 0.25)`` fits without those tests and scores them; ``model="auto"`` fits every
     model, ranks them by held-out error (default held-out group: the median frequency) and keeps the best.
-    Raises DataError for bad input, ValueError for a bad model name or hold-out.
+    ``input_source``: which per-sample input to fit on (measured, commanded, both; None: measured where
+    recorded, see ``identify.run_inputs``). Raises DataError for bad input, ValueError for a bad model
+    name or hold-out.
     """
     if model not in MODEL_CHOICES:
         raise ValueError(f"model '{model}' is not one of {MODEL_CHOICES}")
@@ -71,7 +79,7 @@ def run_identification(sources: list[str | Path], model: str, data_dir: Path | N
         sink(done[0], message)
 
     report(0.0, "loading data")
-    dataset = load_sources([str(s) for s in sources], data_dir)
+    dataset = load_sources([str(s) for s in sources], data_dir, input_source)
     tests = prepare_dataset(dataset)
     warnings = [w for r in dataset.tests for w in r.provenance.get("warnings", [])]
     warnings += [w for t in tests for w in t.warnings]
@@ -98,10 +106,10 @@ def run_identification(sources: list[str | Path], model: str, data_dir: Path | N
         held_rows, held_mean = evaluate(result.model, held)
         heldout = {"by": holdout[0], "value": holdout[1], "per_test": held_rows, "mean": held_mean}
     report(0.96, "building the controller export")
-    export = build_export(result.model, result.to_dict(), train, dataset.input_name, dataset.input_unit,
+    export = build_export(result.model, result.to_dict(), cycle_tests(train), dataset.input_name, dataset.input_unit,
                           dataset.provenance, metrics={"fitted_mean": mean,
                                                        "heldout_mean": heldout["mean"] if heldout else None},
-                          heldout_tests=held, input_lag=result.input_lag)
+                          heldout_tests=[t for t in held if t.kind == "sine"], input_lag=result.input_lag)
     plots: dict[str, bytes] = {}
     if make_plots:
         report(0.98, "plotting")
@@ -123,5 +131,5 @@ def run_identification(sources: list[str | Path], model: str, data_dir: Path | N
                      f"train={c['train']['one_cycle_rmse_over_max']:.4f} held-out={held_txt}\n")
     report(1.0, "done")
     return IdentificationResult(chosen, result, per_test, mean, heldout, comparison,
-                                level_summaries([t for t in tests if not t.input_varies]),
+                                level_summaries([t for t in tests if t.kind == "sine" and not t.input_varies]),
                                 export, plots, text, warnings, tests)

@@ -16,12 +16,13 @@ from pzdrig.identify.errors import DataError
 from pzdrig.identify.units import UnitError, to_si_factor
 
 REQUIRED_ROLES = ("time", "displacement", "force")
-OPTIONAL_ROLES = ("velocity", "input", "temperature")
+OPTIONAL_ROLES = ("velocity", "input", "input_command", "temperature")
+INPUT_SOURCES = ("measured", "commanded", "both")  # which per-sample input the fit uses
 FORMAT_KINDS = ("text", "csv", "parquet")
 INPUT_DIMENSIONS = ("voltage", "current", "dimensionless")
 ROLE_DIMENSIONS: dict[str, str | tuple[str, ...]] = {
     "time": "time", "displacement": "length", "velocity": "velocity", "force": "force",
-    "temperature": "temperature", "input": INPUT_DIMENSIONS,
+    "temperature": "temperature", "input": INPUT_DIMENSIONS, "input_command": INPUT_DIMENSIONS,
 }
 
 
@@ -33,7 +34,7 @@ class TestSpec:
 
     file: str
     path: Path
-    level: float
+    level: float | None  # None: the record's per-sample input gives it (its median)
     amplitude_m: float | None
     frequency_hz: float | None
 
@@ -50,6 +51,7 @@ class ManifestSpec:
     units: dict[str, str]  # role -> unit string
     factors: dict[str, float]  # role -> factor to SI
     tests: list[TestSpec]
+    input_source: str | None = None  # [input] fit_on: measured (the input column), commanded, both
 
 
 def _table(doc: dict, key: str, src: str, needs: str) -> dict:
@@ -109,12 +111,13 @@ def _roles(fmt: dict, columns: list[str], src: str) -> dict[str, str]:
     return role_to_column
 
 
-def _test(index: int, entry: object, folder: Path, input_factor: float, src: str) -> TestSpec:
+def _test(index: int, entry: object, folder: Path, input_factor: float, src: str,
+          per_sample_input: bool = False) -> TestSpec:
     where = f"[[tests]] entry {index}"
     if not isinstance(entry, dict):
         raise DataError(src, None, f"{where} must be a table with 'file' and 'input'")
-    if "file" not in entry or "input" not in entry:
-        raise DataError(src, None, f"{where} needs 'file' and 'input'")
+    if "file" not in entry or ("input" not in entry and not per_sample_input):
+        raise DataError(src, None, f"{where} needs 'file' and 'input' (or an input column in [format] columns)")
     file = entry["file"]
     if not isinstance(file, str) or not file.strip() or "\x00" in file:
         raise DataError(src, None, f"{where}: 'file' must be a file name, got {file!r:.80}")
@@ -123,7 +126,7 @@ def _test(index: int, entry: object, folder: Path, input_factor: float, src: str
     path = (folder / file).resolve()
     if not path.is_relative_to(folder.resolve()):
         raise DataError(src, None, f"{where}: file '{file}' lies outside the manifest's folder {folder}")
-    level = _number(entry["input"], f"{where}: 'input'", src) * input_factor
+    level = _number(entry["input"], f"{where}: 'input'", src) * input_factor if "input" in entry else None
     amplitude = entry.get("amplitude_mm")
     frequency = entry.get("frequency_hz")
     return TestSpec(
@@ -153,7 +156,7 @@ def parse_manifest(doc: dict, manifest: Path) -> ManifestSpec:
     role_to_column = _roles(fmt, columns, src)
     units: dict[str, str] = {}
     for role, column in role_to_column.items():
-        if role == "input":
+        if role in ("input", "input_command"):
             units[role] = units_by_column.get(column, input_unit)
         elif column not in units_by_column:
             raise DataError(src, column, "no unit given in [format] units")
@@ -165,6 +168,11 @@ def parse_manifest(doc: dict, manifest: Path) -> ManifestSpec:
         raise DataError(src, None, "[[tests]] must be an array of tables")
     if not entries:
         raise DataError(src, None, "empty manifest: no [[tests]] entries")
-    tests = [_test(i, entry, manifest.parent, input_factor, src) for i, entry in enumerate(entries)]
+    per_sample = "input" in role_to_column or "input_command" in role_to_column
+    tests = [_test(i, entry, manifest.parent, input_factor, src, per_sample) for i, entry in enumerate(entries)]
+    fit_on = input_spec.get("fit_on")
+    if fit_on is not None and fit_on not in INPUT_SOURCES:
+        raise DataError(src, None, f"[input] fit_on {fit_on!r:.40} is not one of {INPUT_SOURCES}")
     return ManifestSpec(input_name=input_name, input_unit=input_unit, kind=kind, columns=columns,
-                        role_to_column=role_to_column, units=units, factors=factors, tests=tests)
+                        role_to_column=role_to_column, units=units, factors=factors, tests=tests,
+                        input_source=fit_on)

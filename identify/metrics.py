@@ -9,6 +9,10 @@ Per test, over its steady cycles (``PreparedTest.steady``):
 - ``energy_error``: (E_pred - E_meas) / E_meas with E the energy dissipated per cycle (mean over
   steady cycles);
 - ``r2``: 1 - SSE / SST over the steady cycles.
+
+Step and random records get the metrics of ``identify.metrics_dynamic`` instead (NRMSE = RMSE/std(F),
+peak error, the error at low velocity; t63/t90 after each input step); every row names its ``kind``.
+Means (``mean_metrics``) are over the tests that have a finite value of each metric.
 """
 
 from __future__ import annotations
@@ -22,7 +26,19 @@ def _weighted_ratio(err: np.ndarray, dev: np.ndarray, weight: np.ndarray) -> flo
     return float(np.sqrt(np.sum(err ** 2 * weight) / den)) if den > 0 else float("nan")
 
 
-def metrics_for_test(test: PreparedTest, predicted_n: np.ndarray) -> dict[str, float]:
+def metrics_for_test(test: PreparedTest, predicted_n: np.ndarray) -> dict:
+    """Metrics of ``predicted_n`` (same length as the test arrays) by the test's kind, with ``kind``."""
+    if test.kind == "sine":
+        return {"kind": "sine", **sine_metrics(test, predicted_n)}
+    from pzdrig.identify.metrics_dynamic import random_metrics, step_metrics
+
+    out = {"kind": test.kind, **random_metrics(test, predicted_n)}
+    if test.kind == "steps":
+        out.update(step_metrics(test, predicted_n))
+    return out
+
+
+def sine_metrics(test: PreparedTest, predicted_n: np.ndarray) -> dict[str, float]:
     """Metrics of ``predicted_n`` (same length as the test arrays) over the test's steady cycles."""
     sl = test.steady_slice
     f = test.force_n[sl]
@@ -56,10 +72,14 @@ def metrics_for_test(test: PreparedTest, predicted_n: np.ndarray) -> dict[str, f
 METRIC_NAMES = ("nrmse", "one_cycle_rmse_over_max", "e_t", "e_x", "e_v", "energy_error", "r2")
 
 
-def mean_metrics(per_test: list[dict[str, float]]) -> dict[str, float]:
-    """Mean of each metric over tests (energy_error as mean absolute error)."""
-    if not per_test:
-        return {}
-    out = {name: float(np.mean([m[name] for m in per_test])) for name in METRIC_NAMES}
-    out["energy_error"] = float(np.mean([abs(m["energy_error"]) for m in per_test]))
+def mean_metrics(per_test: list[dict]) -> dict[str, float]:
+    """Mean of each numeric metric over the tests with a finite value of it (energy_error as mean absolute
+    error); metrics no test has a finite value of are left out (the export is strict JSON)."""
+    out: dict[str, float] = {}
+    names = list(dict.fromkeys(k for m in per_test for k in m if k not in ("test", "kind")))
+    for name in names:
+        vals = [abs(m[name]) if name == "energy_error" else m[name] for m in per_test
+                if isinstance(m.get(name), (int, float)) and np.isfinite(m[name])]
+        if vals:
+            out[name] = float(np.mean(vals))
     return out

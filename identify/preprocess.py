@@ -45,7 +45,8 @@ class PreparedTest:
     source: str = ""
     provenance: dict = field(default_factory=dict)
     energy_drift: float = 0.0  # (last - first steady cycle's dissipated energy) / their median
-    input_varies: bool = False  # the input changes within the record (used for the input lag, not the fit)
+    input_varies: bool = False  # the input changes within the record (it identifies the input dynamics)
+    kind: str = "sine"  # identify.record_kind: sine (cycles), steps or random (chunks: identify.windows)
     warnings: list[str] = field(default_factory=list)
 
     def cycle_slice(self, k: int) -> slice:

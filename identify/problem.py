@@ -8,7 +8,7 @@ much as a 1 A test, as in the one-cycle metric.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from pzdrig.identify import kernels
@@ -30,6 +30,13 @@ class Window:
     mask: np.ndarray
     weight: float
     n_prefix: int = 0  # leading samples of the history before the warm-up (coarse steps, not scored)
+    u_lo: float | None = None  # range of the input over the window (None: the level): which knots touch it
+    u_hi: float | None = None
+
+    @property
+    def input_range(self) -> tuple[float, float]:
+        lo = self.level if self.u_lo is None else self.u_lo
+        return lo, self.level if self.u_hi is None else self.u_hi
 
 
 PREFIX_POINTS_PER_CYCLE = 20  # resolution of the record before the warm-up cycle (simulated, not scored)
@@ -87,13 +94,39 @@ def dvalue_dunit(p: FreeParam, z: float) -> float:
     return float(s.hi - s.lo)
 
 
-class Problem:
-    """Residuals and a structured finite-difference Jacobian for ``model`` on ``windows``."""
+@dataclass(frozen=True)
+class DynamicsSpec:
+    """Bounds of an input dynamics fit variable (a model attribute, not a parameter block)."""
 
-    def __init__(self, model: DamperModel, windows: list[Window]) -> None:
+    name: str
+    unit: str
+    lo: float
+    hi: float
+    default: float
+    log: bool = True
+    description: str = ""
+
+
+def dynamics_param(name: str, input_span: float) -> FreeParam:
+    """The fit variable of an input dynamics attribute of ``DamperModel``: ``input_lag_s`` (first-order
+    lag, s, log over 0.1 ms..0.5 s) or ``input_rate_limit_per_s`` (input units/s, log over 0.1..1e4 input
+    spans per second; the top means no limit within the data's bandwidth)."""
+    span = input_span if input_span > 0 else 1.0
+    specs = {"input_lag_s": DynamicsSpec("input_lag_s", "s", 1e-4, 0.5, 0.005, True, "input lag"),
+             "input_rate_limit_per_s": DynamicsSpec("input_rate_limit_per_s", "1/s", 0.1 * span, 1e4 * span,
+                                                    1e4 * span, True, "input rate limit")}
+    return FreeParam(name, name, None, specs[name])  # type: ignore[arg-type]
+
+
+class Problem:
+    """Residuals and a structured finite-difference Jacobian for ``model`` on ``windows``; ``dynamics``:
+    input dynamics fit variables (``dynamics_param``) fitted with the model's parameters."""
+
+    def __init__(self, model: DamperModel, windows: list[Window], dynamics: list[FreeParam] | None = None) -> None:
         self.model = model
         self.windows = windows
-        self.free = model.free_params()
+        self.dynamics = list(dynamics or [])
+        self.free = model.free_params() + self.dynamics
         self.n_evals = 0
         self._offsets = np.cumsum([0] + [int(w.mask.sum()) for w in windows])
         self._affects = [self._affected(p) for p in self.free]
@@ -103,19 +136,43 @@ class Problem:
         return int(self._offsets[-1])
 
     def _affected(self, p: FreeParam) -> list[int]:
+        if p in self.dynamics:  # the input dynamics matter only where the input changes
+            return [i for i, w in enumerate(self.windows) if w.input_range[1] > w.input_range[0]]
         if p.knot is None or self.model.dependence.get(p.base) != "piecewise":
             return list(range(len(self.windows)))
         knots = self.model.knots_of(p.base)
         j = knots.index(p.knot)
         lo = knots[j - 1] if j > 0 else -np.inf
         hi = knots[j + 1] if j + 1 < len(knots) else np.inf
-        return [i for i, w in enumerate(self.windows) if lo < w.level < hi]
+        return [i for i, w in enumerate(self.windows) if w.input_range[1] > lo and w.input_range[0] < hi]
+
+    def model_coeffs(self, values: dict[str, float]) -> np.ndarray:
+        """The kernel coefficients for fit values (model parameters and input dynamics)."""
+        if not self.dynamics:
+            return self.model.coeffs(values)
+        dyn = {p.name: values[p.name] for p in self.dynamics}
+        return replace(self.model, **dyn).coeffs(values)
+
+    def apply(self, z: np.ndarray) -> None:
+        """Store the fit values ``z`` in the model (its parameters and input dynamics attributes)."""
+        values = self.values(z)
+        for p in self.dynamics:
+            setattr(self.model, p.name, values.pop(p.name))
+        self.model.values = values
 
     def values(self, z: np.ndarray) -> dict[str, float]:
         return {p.name: from_unit(p, float(zi)) for p, zi in zip(self.free, z, strict=True)}
 
     def unit_of(self, values: dict[str, float]) -> np.ndarray:
-        return np.clip(np.array([to_unit(p, values[p.name]) for p in self.free]), 0.0, 1.0)
+        """Unit-box point of ``values``; input dynamics missing from it come from the model (a rate limit
+        of 0, none, maps to its upper bound)."""
+        def value(p: FreeParam) -> float:
+            if p.name in values:
+                return values[p.name]
+            current = float(getattr(self.model, p.name, 0.0))
+            return current if current > 0 else (p.spec.lo if p.name == "input_lag_s" else p.spec.hi)
+
+        return np.clip(np.array([to_unit(p, value(p)) for p in self.free]), 0.0, 1.0)
 
     def simulate_window(self, coeffs: np.ndarray, w: Window) -> np.ndarray:
         out = np.empty_like(w.time_s)
@@ -132,7 +189,7 @@ class Problem:
         return r
 
     def residuals(self, z: np.ndarray) -> np.ndarray:
-        coeffs = self.model.coeffs(self.values(z))
+        coeffs = self.model_coeffs(self.values(z))
         return np.concatenate([self.window_residual(coeffs, i) for i in range(len(self.windows))])
 
     def cost(self, z: np.ndarray) -> float:
@@ -142,14 +199,14 @@ class Problem:
     def jacobian(self, z: np.ndarray, step: float = 1e-6) -> np.ndarray:
         """Forward differences; a knot of a piecewise parameter only re-simulates the tests it touches."""
         z = np.asarray(z, float)
-        base_coeffs = self.model.coeffs(self.values(z))
+        base_coeffs = self.model_coeffs(self.values(z))
         base = [self.window_residual(base_coeffs, i) for i in range(len(self.windows))]
         jac = np.zeros((self.n_residuals, len(z)))
         for j, affected in enumerate(self._affects):
             h = step if z[j] + step <= 1.0 else -step
             zj = z.copy()
             zj[j] += h
-            coeffs = self.model.coeffs(self.values(zj))
+            coeffs = self.model_coeffs(self.values(zj))
             for i in affected:
                 a, b = self._offsets[i], self._offsets[i + 1]
                 jac[a:b, j] = (self.window_residual(coeffs, i) - base[i]) / h

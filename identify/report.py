@@ -63,17 +63,43 @@ def fit_report(result: FitResult, input_name: str = "input", input_unit: str = "
     for _, i, j in sorted(pairs, reverse=True)[:20]:
         lines.append(f"    C({names[i]}, {names[j]}) = {result.correlation[i, j]:+.4f}")
     for title, rows in (("[[Metrics: fitted tests]]", per_test), ("[[Metrics: held-out tests]]", heldout)):
-        if not rows:
-            continue
-        lines.append(title)
-        lines.append(f"    {'test':<24} {'1-cycle RMSE/max|F|':>19} {'NRMSE':>7} {'E_t':>6} {'E_x':>6} {'E_v':>6} "
-                     f"{'dE/E':>7} {'R2':>6}")
-        for r in rows:
-            lines.append(f"    {r['test']:<24} {r['one_cycle_rmse_over_max']:19.4f} {r['nrmse']:7.4f} {r['e_t']:6.3f} "
-                         f"{r['e_x']:6.3f} {r['e_v']:6.3f} {r['energy_error']:+7.3f} {r['r2']:6.3f}")
-        lines.append(f"    {'mean':<24} {np.mean([r['one_cycle_rmse_over_max'] for r in rows]):19.4f} "
-                     f"{np.mean([r['nrmse'] for r in rows]):7.4f}")
+        if rows:
+            lines.append(title)
+            lines.extend("    " + line for line in metric_lines(rows))
     if result.warnings or extra:
         lines.append("[[Warnings]]")
         lines.extend(f"    {w}" for w in [*result.warnings, *(extra or [])])
     return "\n".join(lines)
+
+
+def _nan_fmt(x: float | None, spec: str) -> str:
+    return format(x, spec) if x is not None and np.isfinite(x) else format("-", spec.split(".")[0].rstrip("f+"))
+
+
+def metric_lines(rows: list[dict]) -> list[str]:
+    """Metric table lines: sines (one-cycle RMSE/max|F|, NRMSE, E_t, E_x, E_v, dE/E, R2), then step and
+    random records (NRMSE = RMSE/std(F), peak error, error at |v| < 0.05 m/s; t63/t90 measured and
+    predicted, ms), each with its mean."""
+    lines: list[str] = []
+    sines = [r for r in rows if r.get("kind", "sine") == "sine"]
+    others = [r for r in rows if r.get("kind", "sine") != "sine"]
+    if sines:
+        lines.append(f"{'test':<24} {'1-cycle RMSE/max|F|':>19} {'NRMSE':>7} {'E_t':>6} {'E_x':>6} {'E_v':>6} "
+                     f"{'dE/E':>7} {'R2':>6}")
+        for r in sines:
+            lines.append(f"{r['test']:<24} {r['one_cycle_rmse_over_max']:19.4f} {r['nrmse']:7.4f} {r['e_t']:6.3f} "
+                         f"{r['e_x']:6.3f} {r['e_v']:6.3f} {r['energy_error']:+7.3f} {r['r2']:6.3f}")
+        lines.append(f"{'mean':<24} {np.mean([r['one_cycle_rmse_over_max'] for r in sines]):19.4f} "
+                     f"{np.mean([r['nrmse'] for r in sines]):7.4f}")
+    if others:
+        lines.append(f"{'test':<24} {'kind':<6} {'RMSE/std(F)':>11} {'peak err':>8} {'|v|<0.05':>8} {'R2':>6} "
+                     f"{'t63 meas/pred ms':>17} {'t90 meas/pred ms':>17}")
+        for r in others:
+            t63 = f"{_nan_fmt(r.get('t63_measured_ms'), '7.2f')}/{_nan_fmt(r.get('t63_predicted_ms'), '<7.2f')}"
+            t90 = f"{_nan_fmt(r.get('t90_measured_ms'), '7.2f')}/{_nan_fmt(r.get('t90_predicted_ms'), '<7.2f')}"
+            lines.append(f"{r['test']:<24} {r['kind']:<6} {r['nrmse_std']:11.4f} {r['peak_error']:8.4f} "
+                         f"{_nan_fmt(r['low_velocity_rmse_over_std'], '8.4f')} {r['r2']:6.3f} "
+                         f"{t63 if 'steps_scored' in r else '-':>17} {t90 if 'steps_scored' in r else '-':>17}")
+        lines.append(f"{'mean':<24} {'':<6} {np.mean([r['nrmse_std'] for r in others]):11.4f} "
+                     f"{np.mean([r['peak_error'] for r in others]):8.4f}")
+    return lines

@@ -104,9 +104,10 @@ def _read_text(path: Path, kind: str, columns: list[str]) -> pd.DataFrame:
     return frame
 
 
-def numeric_column(frame: pd.DataFrame, name: str, source: str) -> np.ndarray:
+def numeric_column(frame: pd.DataFrame, name: str, source: str, allow_nan: bool = False) -> np.ndarray:
     """Column ``name`` as finite float64; DataError naming the column for text, bool, complex,
-    date values, NaN or inf (with the first bad row)."""
+    date values, NaN or inf (with the first bad row); ``allow_nan``: NaN/inf are kept (a sensor that
+    was off for some samples)."""
     series = frame[name]
     if isinstance(series, pd.DataFrame):
         raise DataError(source, name, "the file has this column more than once")
@@ -125,7 +126,8 @@ def numeric_column(frame: pd.DataFrame, name: str, source: str) -> np.ndarray:
             row = int(np.argmax(bad))
             raise DataError(source, name, f"{int(bad.sum())} non-numeric values (first at row {row}: "
                                           f"{str(series.iloc[row])[:40]!r})")
-    check_finite(values, name, source)
+    if not allow_nan:
+        check_finite(values, name, source)
     return values
 
 

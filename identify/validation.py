@@ -97,6 +97,11 @@ def cross_validate(model_name: str, tests: list[PreparedTest], by: str, seed: in
     return folds
 
 
+def heldout_score(mean: dict) -> float:
+    """The score models are ranked by: the one-cycle RMSE/max|F| of the sines, else RMSE/std(F)."""
+    return float(mean.get("one_cycle_rmse_over_max", mean.get("nrmse_std", np.inf)))
+
+
 @dataclass
 class Comparison:
     model: str
@@ -118,5 +123,5 @@ def compare_models(tests: list[PreparedTest], seed: int = 0, models: tuple[str, 
         _, train_mean = evaluate(result.model, train)
         held_mean = evaluate(result.model, held)[1] if held else None
         out.append(Comparison(name, result, train_mean, held_mean))
-    out.sort(key=lambda c: c.heldout_mean["one_cycle_rmse_over_max"] if c.heldout_mean else c.fit.bic)
+    out.sort(key=lambda c: heldout_score(c.heldout_mean) if c.heldout_mean else c.fit.bic)
     return out

@@ -1,4 +1,5 @@
-"""The input lag, identified from a test whose input switches while the damper moves (known truth)."""
+"""The input lag, identified with the other parameters from a test whose input switches while the damper
+moves (known truth)."""
 
 from __future__ import annotations
 
@@ -59,11 +60,16 @@ def test_lag_identified_from_a_switching_test_within_its_interval(tmp_path: Path
     export = result.controller_export
     assert export["input_lag_identified"] is True and export["input_lag_s"] == lag.tau_s
     assert export["input_lag_fit"]["ci95_s"] == list(lag.ci95_s)
-    # the varying-input test is in the metrics, but not in the per-level c_eq table nor the fit
+    # the varying-input test is in the joint fit (the lag is fitted with the rest) and in the metrics as
+    # a step record (t63 / t90 after its switches), but not in the per-level c_eq table
     varying = [t.name for t in result.tests if t.input_varies]
-    assert len(varying) == 1 and varying[0] not in result.fit.tests
+    assert len(varying) == 1 and varying[0] in result.fit.tests
+    assert [t.kind for t in result.tests if t.input_varies] == ["steps"]
     assert varying[0] not in [row["test"] for row in export["c_eq_table"]]
-    assert varying[0] in [row["test"] for row in result.per_test]
+    row = next(r for r in result.per_test if r["test"] == varying[0])
+    assert row["kind"] == "steps" and row["steps_scored"] >= 10
+    assert row["t63_error_ms"] < 0.2 * row["t63_measured_ms"]
+    assert any(e.name == "input_lag_s" for e in result.fit.estimates)
     assert "input lag tau = " in result.report_text and "identified from 1 varying-input test" in result.report_text
     json.dumps(export)  # JSON-able
 
@@ -79,10 +85,18 @@ def test_constant_inputs_do_not_identify_the_lag_and_a_given_lag_is_kept(tmp_pat
     assert given.fit.input_lag is None and given.fit.model.input_lag_s == 0.005
 
 
-def test_only_varying_input_tests_is_a_clear_error(tmp_path: Path) -> None:
-    run_dir = write_run(tmp_path, [_switching_test(_model(), 1)])
-    with pytest.raises(ValueError, match="needs constant-input tests"):
-        run_identification([run_dir], "viscous", make_plots=False)
+def test_a_switching_test_alone_identifies_the_model_and_its_lag(tmp_path: Path) -> None:
+    """No constant-input test: the levels are knots spread over the observed input range (0..1), and the
+    lag and the input dependence come from the switching test alone."""
+    truth = _model()
+    run_dir = write_run(tmp_path, [_switching_test(truth, 1)])
+    result = run_identification([run_dir], "viscous", make_plots=False)
+    model = result.fit.model
+    assert model.levels[0] == 0.0 and model.levels[-1] == 1.0 and len(model.levels) == 5
+    assert result.fit.input_lag is not None
+    assert result.fit.input_lag.tau_s == pytest.approx(TRUE_LAG_S, rel=0.05)
+    for u in (0.0, 1.0):
+        assert model.base_value("c", u) == pytest.approx(truth.base_value("c", u), rel=0.03)
 
 
 def test_lag_from_an_external_file_with_an_input_column(tmp_path: Path) -> None:

@@ -73,6 +73,7 @@ class Rig:
         self._supervisor = Supervisor(self.interlocks, self._link, self._heartbeat, self._closing)
         self.setpoints = SetpointPlayer(self.actuator, self.interlocks, lambda: self._limits)
         self._supervisor.watchdogs = [self.setpoints.check]
+        self._reaction.stop_motion = self.setpoints.stop_soon
         self.monitor_watch = MonitorWatch(self.interlocks, lambda: self._reaction.fault_listeners)
         self.actuator.on_monitor_gap = self.monitor_watch
         self._sample_rate_hz = config.sample_rate_hz

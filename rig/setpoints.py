@@ -81,6 +81,12 @@ class SetpointPlayer:
         if streamer is not None:
             streamer.stop()
 
+    def stop_soon(self) -> None:
+        """Tell the streamer to stop without waiting for its thread (for the trip reaction)."""
+        streamer = self.streamer
+        if streamer is not None:
+            streamer.stop(timeout_s=0.0)
+
     def check(self) -> None:
         """Watchdog for the supervisor thread."""
         streamer = self.streamer

@@ -1,8 +1,8 @@
 """TripReaction: what an interlock trip does, on the thread that detected it (never raises).
 
 Order: the actuator command at once (ESTOP always; HOLD / ramp to neutral unless the rig reports
-FAULT or DISABLED, where it refuses waveform commands and has stopped anyway), host state FAULT in
-the heartbeat, the amplifier's 0 V handed to the ``AmplifierWorker`` (no serial I/O here), then the
+FAULT or DISABLED, where it refuses waveform commands and has stopped anyway), ``stop_motion`` (the
+setpoint streamer told to stop, without waiting), host state FAULT in the heartbeat, the amplifier's 0 V handed to the ``AmplifierWorker`` (no serial I/O here), then the
 fault listeners. Sample arrival -> stop command sent is recorded in ``latencies_s``.
 """
 
@@ -27,6 +27,8 @@ class TripReaction:
         self.actuator = actuator
         self.heartbeat = heartbeat
         self.amplifier_worker = amplifier_worker
+        self.stop_motion: Callable[[], None] | None = None
+        """Called after the actuator command (must not block or raise): e.g. stop the setpoint streamer."""
         self.fault_listeners: list[Callable[[Fault], None]] = []
         """Called with the Fault after the safe reaction was started (replace the list, do not mutate it)."""
         self.latencies_s: list[float] = []
@@ -51,6 +53,9 @@ class TripReaction:
                 sent = self.actuator.hold()
         except Exception:  # noqa: BLE001 - the link records BUS_ERROR itself
             pass
+        if self.stop_motion is not None:
+            with contextlib.suppress(Exception):
+                self.stop_motion()
         self.heartbeat.host_state = HOST_FAULT
         if sent is not None and sample_time_s is not None:
             self.latencies_s.append(sent - sample_time_s)

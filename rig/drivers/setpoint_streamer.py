@@ -78,11 +78,12 @@ class SetpointStreamer:
         self._thread = thread  # only once alive: the watchdog never sees a thread not yet started
 
     def stop(self, timeout_s: float = 1.0) -> None:
-        """End the thread (no end frame, nothing else sent); idempotent, callable from any thread."""
+        """End the thread (no end frame, nothing else sent), waiting up to ``timeout_s`` for it (0: not at
+        all); idempotent, callable from any thread."""
         self._stop.set()
         self._status_event.set()
         thread = self._thread
-        if thread is not None and thread is not threading.current_thread():
+        if timeout_s > 0 and thread is not None and thread is not threading.current_thread():
             thread.join(timeout_s)
 
     def on_status(self, status: SetpointStatusFrame) -> None:

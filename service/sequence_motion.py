@@ -117,6 +117,17 @@ class TriangleExcitation(StreamedMotion):
     def peak_mm(self) -> float:
         return abs(self.offset_mm) + self.amplitude_mm
 
+    def limit_errors(self, envelope: RigEnvelope, prefix: str) -> list[LimitError]:
+        """The rig's checks, and every move reaching ``velocity_mm_s`` (else there is no constant velocity)."""
+        errors = super().limit_errors(envelope, prefix)
+        shortest_m = min(abs(move.distance_m) for move in self.moves())
+        reachable_mm_s = math.sqrt(shortest_m * self.acceleration_mm_s2 * 1e-3) * 1e3
+        if reachable_mm_s < self.velocity_mm_s:
+            errors.append(LimitError(f"{prefix}.velocity_mm_s", f"{self.velocity_mm_s:g} mm/s is never reached: a "
+                                     f"{shortest_m * 1e3:g} mm move at acceleration_mm_s2 = {self.acceleration_mm_s2:g}"
+                                     f" peaks at sqrt(d a) = {reachable_mm_s:.1f} mm/s", reachable_mm_s))
+        return errors
+
     def constant_velocity_windows(self) -> list[tuple[float, float, float]]:
         """(start_s, end_s, velocity_m_s) of each constant-velocity phase, s from the motion start."""
         return waveforms.constant_velocity_windows(self.moves())

@@ -151,10 +151,11 @@ class StepResponseTemplate(BaseModel):
 class DynamicIdentificationTemplate(StepResponseTemplate):
     """What identifying a controller model of the PZD takes, in a few minutes at 2000 Hz with the
     monitor on (measured stack voltage and current and the servo's setpoint in every sample):
-    constant-voltage sines at ``level_voltages_v`` (the static levels); the step responses at
-    ``velocities_mm_s`` (input dynamics); band-limited random displacement with a PRBS voltage
-    (``telegraph_dwell_s`` slots) and with a band-limited random voltage, commands on the 1 ms grid
-    (the fit records); one more random record with other seeds (``holdout_seed``) to hold out."""
+    constant-voltage sines at ``level_voltages_v`` (the static levels); voltage steps at the constant
+    velocities ``velocities_mm_s`` (triangles: the step responses, the input dynamics); band-limited
+    random displacement with a PRBS voltage (``telegraph_dwell_s`` slots) and with a band-limited
+    random voltage, commands on the 1 ms grid (the fit records); one more random record with other
+    seeds (``holdout_seed``) to hold out."""
 
     name: str = "dynamic identification"
     level_voltages_v: list[float] = Field([0.0, 75.0, 150.0], min_length=1, max_length=50)

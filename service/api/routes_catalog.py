@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 import json
 import time
 from typing import Any
@@ -43,7 +44,7 @@ def get_damper(damper_id: DamperId, db: DatabaseDep, _: auth.Principal = Depends
 @router.get("/sequences/templates", tags=["sequences"])
 def list_templates(_: auth.Principal = Depends(auth.viewer)) -> dict[str, Any]:
     """Template names with their parameter schema and defaults."""
-    return {name: {"description": (model.__doc__ or "").strip(), "schema": model.model_json_schema(),
+    return {name: {"description": inspect.cleandoc(model.__doc__ or ""), "schema": model.model_json_schema(),
                    "defaults": model().model_dump(mode="json")} for name, model in TEMPLATES.items()}
 
 

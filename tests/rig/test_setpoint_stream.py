@@ -185,3 +185,18 @@ def test_references_beyond_the_limits_are_refused_naming_the_limit(rig):
     with pytest.raises(ValueError, match="point_period_s"):
         rig.play_setpoints(np.zeros(10), 50e-6)
     assert rig.setpoint_progress().state == "IDLE" and rig.setpoints.streamer is None
+
+
+def test_a_host_trip_stops_the_streamer(rig, sim):
+    period_s = 1e-3
+    rig.play_setpoints(triangle(10.0, period_s, 0.004, 0.5), period_s)
+    wait_until(lambda: rig.setpoint_progress().state == "PLAYING", 1.0, "PLAYING")
+    streamer = rig.setpoints.streamer
+    sim.faults.set("sensor_spike", channel="force", value=20_000.0, samples=1)  # host: SENSOR_SPIKE -> ESTOP
+    fault(rig, "SENSOR_SPIKE", 2.0)
+    wait_until(lambda: not streamer.alive, 1.0, "streamer stopped")
+    sent = streamer.frames_sent
+    time.sleep(0.1)
+    assert streamer.frames_sent == sent and not streamer.finished  # nothing more after the trip
+    assert "SETPOINT_STREAM_DEAD" not in [f.code for f in rig.faults]  # a stop, not a death
+    wait_until(lambda: sim.truth()["mode"] != 3, 1.0, "STREAM left")

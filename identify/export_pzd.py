@@ -12,11 +12,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from pzdrig.identify.kernel_pzd import pzd_simulate
+from pzdrig.identify import kernels
+from pzdrig.identify.kernel_pzd import PZD_DECL
 from pzdrig.identify.model_pzd import PARAM_NAMES, PZD_PARAMS, PzdModel
 
 SCHEMA = "pzdrig.controller-model/1"
-MODEL_NAME = "pzd-greybox"
+MODEL_NAME = PZD_DECL.name
 
 
 def equivalent_damping(model: PzdModel, voltage_v: float, amplitude_m: float = 0.022, frequency_hz: float = 1.0,
@@ -32,7 +33,7 @@ def equivalent_damping(model: PzdModel, voltage_v: float, amplitude_m: float = 0
     v = np.where(t >= n_app * tick_s, amplitude_m * omega * np.cos(omega * ts), 0.0)
     u = np.concatenate([np.linspace(0.0, voltage_v, n_app), np.full(n - n_app, float(voltage_v))])
     f = np.empty(n)
-    pzd_simulate(model.coeffs(), t, x, v, u, np.array([0, n]), f)
+    kernels.simulate_records(model.coeffs(), t, x, v, u, np.array([0, n]), f)
     last = slice(n - n_cyc - 1, n)
     energy = float(np.sum(0.5 * (f[last][1:] + f[last][:-1]) * np.diff(x[last])))
     return energy / (math.pi * omega * amplitude_m**2)

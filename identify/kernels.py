@@ -14,8 +14,9 @@ import numpy as np
 from pzdrig.identify.kernel_amplitudes import REVERSAL_FRACTION, TRACK, track_amplitudes
 from pzdrig.identify.kernel_hysteresis import z_flow1, z_flow2, z_step, z_update
 from pzdrig.identify.kernel_layout import BLOCK, HEADER, MAX_KNOTS, param
+from pzdrig.identify.kernel_pzd import PZD_DECL, pzd_force
 from pzdrig.identify.model_decl import COMMON_STATE, H, S
-from pzdrig.identify.model_registry import DECLARATIONS, MODEL_IDS, STATE_SIZE, declaration
+from pzdrig.identify.model_registry import ALL_DECLARATIONS, MODEL_IDS, STATE_SIZE, declaration
 from pzdrig.identify.models_basic import (
     BINGHAM_DECL,
     BOUC_WEN_DECL,
@@ -43,14 +44,15 @@ __all__ = [
 
 N_COMMON = len(COMMON_STATE)
 # INIT_WITH_X[model id, slot]: the slot starts at the first displacement (else 0)
-INIT_WITH_X = np.zeros((len(DECLARATIONS), STATE_SIZE), dtype=np.bool_)
-for _d in DECLARATIONS:
+INIT_WITH_X = np.zeros((len(ALL_DECLARATIONS), STATE_SIZE), dtype=np.bool_)
+for _d in ALL_DECLARATIONS:
     for _i, _slot in enumerate(_d.state):
         INIT_WITH_X[_d.model_id, N_COMMON + _i] = _slot.init == "x"
 # the dispatch in step (ints: compile-time constants)
 VISCOUS_ID, BINGHAM_ID, TANH_ID, BOUC_WEN_ID = (d.model_id for d in (VISCOUS_DECL, BINGHAM_DECL, TANH_DECL,
                                                                      BOUC_WEN_DECL))
 SPENCER_ID, SPENCER_SCALED_ID = SPENCER_DECL.model_id, SPENCER_SCALED_DECL.model_id
+PZD_ID = PZD_DECL.model_id
 
 
 def make_state(model: str | None = None) -> np.ndarray:
@@ -105,6 +107,8 @@ def step(state, coeffs, x_m, v_m_s, u, dt_s):
         force = spencer_force(state, coeffs, x0, v0, x_m, v_m_s, u_eff, dt_s)
     elif model == SPENCER_SCALED_ID:
         force = spencer_scaled_force(state, coeffs, x0, v0, x_m, v_m_s, u_eff, dt_s)
+    elif model == PZD_ID:
+        force = pzd_force(state, coeffs, x0, v0, x_m, v_m_s, u_eff, dt_s)
     else:
         force = np.nan
     state[S.X_PREV] = x_m

@@ -1,8 +1,8 @@
-"""Grey-box PZD model: the declaration of its parameters, its coefficient vector and its identification.
+"""Grey-box PZD model "pzd": parameter values -> ``identify.kernels.step`` coefficients, and its identification.
 
-The kernel and the chain's equations are in ``identify.kernel_pzd``. Parameters are named, with units
-and physical bounds (``PZD_PARAMS``); their starting values come from generic magnitudes scaled to
-the records (``initial_values``), never from a simulator. ``fit_pzd`` identifies them from records
+The declaration (named parameters with units and bounds, state slots) and the kernel are in
+``identify.kernel_pzd``. Starting values come from generic magnitudes scaled to the records
+(``initial_values``), never from a simulator. ``fit_pzd`` identifies them from records
 (objects with ``time_s``, ``displacement_m``, ``velocity_m_s``, ``force_n`` and the commanded voltage
 ``voltage_command_v`` or ``input_u``, V per sample: the command in force over the interval ending at
 the sample) by ``scipy.optimize.least_squares`` on the force, each record weighted by 1/std(F).
@@ -14,53 +14,28 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from pzdrig.identify import kernel_pzd as kp
+from pzdrig.identify import kernels
+from pzdrig.identify.kernel_layout import BLOCK, HEADER, MAX_KNOTS
+from pzdrig.identify.kernel_pzd import PZD_DECL, PZD_PARAMS
+from pzdrig.identify.model_decl import H, ParamDecl, Scales, bound_value
 from scipy.optimize import least_squares
 
 H_MAX_S = 2e-4  # longest internal sub-step (5 per 1 ms sample)
+MAX_SUBSTEPS = 200
+PARAM_NAMES = tuple(p.name for p in PZD_PARAMS)
+DEFAULT_FIXED = dict(PZD_DECL.conventions)
 
 
-@dataclass(frozen=True)
-class ParamSpec:
-    """One parameter: name, unit, bounds (SI), generic default (0: scaled from the data), log search."""
+def data_scales(records: list) -> Scales:
+    """max |F|, max |v|, max |x| over the records (the declaration's bounds scale with them)."""
+    def peak(key: str) -> float:
+        return float(max(np.max(np.abs(np.asarray(getattr(r, key), float))) for r in records))
 
-    name: str
-    unit: str
-    lo: float
-    hi: float
-    default: float
-    log: bool = False
-    description: str = ""
+    return Scales(peak("force_n"), peak("velocity_m_s"), peak("displacement_m"))
 
 
-# in the kernel's slot order (identify.kernel_pzd.P_*)
-PZD_PARAMS: tuple[ParamSpec, ...] = (
-    ParamSpec("amp_tau_s", "s", 2e-5, 5e-3, 5e-4, True, "amplifier small-signal time constant"),
-    ParamSpec("amp_rate_v_s", "V/s", 1e3, 1e6, 2e4, True, "amplifier rate limit (slew or current limit)"),
-    ParamSpec("stack_tau_s", "s", 1e-4, 3e-2, 2e-3, True, "stack (mechanical + valve) lag"),
-    ParamSpec("hyst_alpha", "1", 0.0, 0.8, 0.1, False, "Bouc-Wen alpha of the stack"),
-    ParamSpec("hyst_beta_per_v", "1/V", 0.0, 0.1, 0.005, False, "Bouc-Wen beta"),
-    ParamSpec("hyst_gamma_per_v", "1/V", -0.1, 0.1, 0.0, False, "Bouc-Wen gamma"),
-    ParamSpec("gap_kappa_per_v", "1/V", 1e-4, 2.0 / 150.0, 0.8 / 150.0, False,
-              "valve closing per volt (fraction of the open gap)"),
-    ParamSpec("gap_min", "1", 1e-3, 0.5, 0.05, True, "mechanical stop (fraction of the open gap)"),
-    ParamSpec("c_lam_n_s_m", "N*s/m", 1.0, 1e6, 0.0, True, "laminar gap resistance at the open gap"),
-    ParamSpec("c_turb_n_s2_m2", "N*s^2/m^2", 1.0, 1e7, 0.0, True, "orifice resistance at the open gap"),
-    ParamSpec("k1_n_m", "N/m", 1e5, 1e9, 0.0, True, "chamber 1 (cap side) hydraulic stiffness at x = 0"),
-    ParamSpec("k2_n_m", "N/m", 1e5, 1e9, 0.0, True, "chamber 2 (rod side) hydraulic stiffness at x = 0"),
-    ParamSpec("l1_m", "m", 0.02, 10.0, 0.3, True, "chamber 1 effective length (K1 = k1 / (1 + x/l1))"),
-    ParamSpec("l2_m", "m", 0.02, 10.0, 0.3, True, "chamber 2 effective length (K2 = k2 / (1 - x/l2))"),
-    ParamSpec("area_ratio", "1", 0.2, 1.0, 0.7, False, "rod-side / cap-side piston area"),
-    ParamSpec("acc_g_m_s_n", "m/(s*N)", 1e-5, 10.0, 0.0, True, "accumulator port conductance"),
-    ParamSpec("acc_k_n_m", "N/m", 1.0, 1e7, 0.0, True, "accumulator gas stiffness"),
-    ParamSpec("shuttle_n", "N", 1.0, 1e3, 10.0, True, "shuttle switching width (smoothing)"),
-    ParamSpec("f0_n", "N", -1e4, 1e4, 0.0, False, "static (gas) force"),
-    ParamSpec("fc_n", "N", 0.0, 1e4, 0.0, False, "seal Coulomb friction"),
-    ParamSpec("vs_m_s", "m/s", 1e-4, 0.1, 0.0, True, "friction regularisation velocity"),
-    ParamSpec("bv_n_s_m", "N*s/m", 0.0, 1e5, 0.0, False, "seal viscous friction"),
-)
-PARAM_NAMES = tuple(s.name for s in PZD_PARAMS)
-DEFAULT_FIXED = {"shuttle_n": 10.0}
+def bounds(spec: ParamDecl, scales: Scales) -> tuple[float, float]:
+    return bound_value(spec.lo, scales), bound_value(spec.hi, scales)
 
 
 def _command(record) -> np.ndarray:
@@ -74,7 +49,8 @@ def initial_values(records: list) -> dict[str, float]:
     v = np.concatenate([np.asarray(r.velocity_m_s, float) for r in records])
     f_s, v_s = float(np.std(f)), float(np.std(v))
     f_rest = float(np.mean([np.asarray(r.force_n, float)[0] for r in records]))
-    out = {s.name: s.default for s in PZD_PARAMS}
+    scales = data_scales(records)
+    out = {s.name: bound_value(s.default, scales) for s in PZD_PARAMS}
     out.update({"c_lam_n_s_m": 0.05 * f_s / v_s, "c_turb_n_s2_m2": 0.05 * f_s / v_s**2,
                 "k1_n_m": f_s / 1e-4, "k2_n_m": f_s / 1e-4, "acc_g_m_s_n": 10.0 * v_s / f_s,
                 "acc_k_n_m": 0.02 * f_s / 0.01, "f0_n": f_rest, "fc_n": 0.005 * f_s, "vs_m_s": 0.02 * v_s,
@@ -91,19 +67,24 @@ class PzdModel:
     fit_info: dict = field(default_factory=dict)
 
     def coeffs(self, values: dict[str, float] | None = None) -> np.ndarray:
+        """The ``identify.kernels.step`` coefficient vector: header (model id, no input lag or rate
+        limit: the amplifier is in the chain; longest sub-step) and one constant block per parameter."""
         vals = self.values if values is None else values
-        out = np.zeros(kp.PZD_HEADER + kp.N_PZD_PARAMS)
-        out[0] = kp.PZD_MODEL_ID
-        out[1] = kp.N_PZD_PARAMS
-        out[kp.PZD_H_MAX] = self.h_max_s
-        out[kp.PZD_HEADER:] = [vals[name] for name in PARAM_NAMES]
+        out = np.zeros(HEADER + BLOCK * len(PZD_PARAMS))
+        out[H.MODEL_ID] = PZD_DECL.model_id
+        out[H.N_PARAMS] = len(PZD_PARAMS)
+        out[H.SUBSTEP_CRITERION] = self.h_max_s
+        out[H.MAX_SUBSTEPS] = MAX_SUBSTEPS
+        for i, name in enumerate(PARAM_NAMES):
+            b = HEADER + BLOCK * i
+            out[b], out[b + 1], out[b + 2 + MAX_KNOTS] = 0.0, 1.0, vals[name]
         return out
 
     def simulate(self, records: list, values: dict[str, float] | None = None) -> list[np.ndarray]:
         """Model force (N) of each record, each from a fresh state at its first sample."""
         t, x, v, u, starts = _concat(records)
         out = np.empty(len(t))
-        kp.pzd_simulate(self.coeffs(values), t, x, v, u, starts, out)
+        kernels.simulate_records(self.coeffs(values), t, x, v, u, starts, out)
         return [out[starts[i]:starts[i + 1]] for i in range(len(records))]
 
 
@@ -141,21 +122,28 @@ def fit_pzd(records: list, start: dict[str, float] | None = None, fixed: dict[st
     model = PzdModel(dict(vals))
     out = np.empty(len(t))
 
-    def to_theta(spec: ParamSpec, value: float) -> float:
-        return np.log(value) if spec.log else value / max(abs(spec.hi - spec.lo), 1e-30)
+    scales = data_scales(records)
+    box = {spec.name: bounds(spec, scales) for spec in free}
+
+    def span(spec: ParamDecl) -> float:
+        lo, hi = box[spec.name]
+        return max(abs(hi - lo), 1e-30)
+
+    def to_theta(spec: ParamDecl, value: float) -> float:
+        return float(np.log(value)) if spec.log else value / span(spec)
 
     def from_theta(theta: np.ndarray) -> dict[str, float]:
         cur = dict(vals)
         for spec, th in zip(free, theta, strict=True):
-            cur[spec.name] = float(np.exp(th)) if spec.log else float(th * max(abs(spec.hi - spec.lo), 1e-30))
+            cur[spec.name] = float(np.exp(th)) if spec.log else float(th * span(spec))
         return cur
 
-    lo = np.array([to_theta(s, s.lo) if not s.log else np.log(s.lo) for s in free])
-    hi = np.array([to_theta(s, s.hi) if not s.log else np.log(s.hi) for s in free])
+    lo = np.array([to_theta(s, box[s.name][0]) for s in free])
+    hi = np.array([to_theta(s, box[s.name][1]) for s in free])
     theta0 = np.clip([to_theta(s, vals[s.name]) for s in free], lo + 1e-9 * (hi - lo), hi - 1e-9 * (hi - lo))
 
     def residual(theta: np.ndarray) -> np.ndarray:
-        kp.pzd_simulate(model.coeffs(from_theta(theta)), t, x, v, u, starts, out)
+        kernels.simulate_records(model.coeffs(from_theta(theta)), t, x, v, u, starts, out)
         r = (out - f_meas) * weight
         return np.where(np.isfinite(r), r, 1e3)
 

@@ -4,27 +4,35 @@
 Adding a model: write its ``ModelDecl`` and kernel (a module like ``identify.models_basic``), append it
 to ``DECLARATIONS`` and add its dispatch line to ``identify.kernels.step``. Regenerate the README
 tables with ``python -m pzdrig.identify.model_registry --write`` (without ``--write``: print them).
+
+``OWN_FIT_DECLARATIONS``: models with a kernel in ``step`` (exportable, usable in the loop) that are
+identified by their own procedure, not by ``identify.fitting``: not in ``MODEL_NAMES`` (so not in
+``auto``), but ``declaration``, ``STATE_SIZE`` and the id order cover them (``ALL_DECLARATIONS``).
 """
 
 from __future__ import annotations
 
+from pzdrig.identify.kernel_pzd import PZD_DECL
 from pzdrig.identify.model_decl import COMMON_STATE, HEADER_FIELDS, INPUT_PARAMS, ModelDecl, bound_text
 from pzdrig.identify.models_basic import BINGHAM_DECL, BOUC_WEN_DECL, TANH_DECL, VISCOUS_DECL
 from pzdrig.identify.models_spencer import SPENCER_DECL, SPENCER_SCALED_DECL
 
 DECLARATIONS: tuple[ModelDecl, ...] = (VISCOUS_DECL, BINGHAM_DECL, TANH_DECL, BOUC_WEN_DECL, SPENCER_DECL,
                                        SPENCER_SCALED_DECL)
+OWN_FIT_DECLARATIONS: tuple[ModelDecl, ...] = (PZD_DECL,)  # identify.model_pzd
+ALL_DECLARATIONS = DECLARATIONS + OWN_FIT_DECLARATIONS
 MODEL_NAMES = tuple(d.name for d in DECLARATIONS)
 MODEL_IDS = {d.name: d.model_id for d in DECLARATIONS}
-STATE_SIZE = max(d.state_size for d in DECLARATIONS)
+STATE_SIZE = max(d.state_size for d in ALL_DECLARATIONS)
 
-if [d.model_id for d in DECLARATIONS] != list(range(len(DECLARATIONS))):
-    raise RuntimeError(f"model ids must be 0..{len(DECLARATIONS) - 1} in order: {MODEL_IDS}")
+if [d.model_id for d in ALL_DECLARATIONS] != list(range(len(ALL_DECLARATIONS))):
+    raise RuntimeError(f"model ids must be 0..{len(ALL_DECLARATIONS) - 1} in order: "
+                       f"{ {d.name: d.model_id for d in ALL_DECLARATIONS} }")
 
 
 def declaration(name: str) -> ModelDecl:
     """The declaration of model ``name``; ValueError naming the choices otherwise."""
-    for d in DECLARATIONS:
+    for d in ALL_DECLARATIONS:
         if d.name == name:
             return d
     raise ValueError(f"unknown model '{name}' (choose from {MODEL_NAMES})")

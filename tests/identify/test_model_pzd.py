@@ -10,7 +10,7 @@ import math
 import numpy as np
 import pytest
 from pzdrig.identify.export_pzd import equivalent_damping, export_document
-from pzdrig.identify.kernel_pzd import N_PZD_STATE, pzd_step
+from pzdrig.identify.kernels import make_state, step
 from pzdrig.identify.model_pzd import PARAM_NAMES, PzdModel, fit_pzd, initial_values, nrmse
 from pzdrig.identify.step_times import force_step_times
 from pzdrig.rig.sim import records as rec
@@ -74,13 +74,13 @@ def test_step_is_stable_and_consistent_at_1ms(fitted: PzdModel) -> None:
     coeffs = fitted.coeffs()
     forces = []
     for dt in (1e-3, 5e-4):
-        st = np.zeros(N_PZD_STATE)
+        st = make_state("pzd")
         n = int(round(0.5 / dt))
         f = np.empty(n + 1)
         for i in range(n + 1):
             t = i * dt
             u = 150.0 if math.ceil(t / 1e-3 - 1e-9) % 2 else -20.0  # the command of the 1 ms tick
-            f[i] = pzd_step(st, coeffs, 0.01 * math.sin(30 * t), 0.3 * math.cos(30 * t), u, dt)
+            f[i] = step(st, coeffs, 0.01 * math.sin(30 * t), 0.3 * math.cos(30 * t), u, dt)
         forces.append(f[:: int(round(1e-3 / dt))])
     assert np.all(np.isfinite(forces[0])) and np.max(np.abs(forces[0])) < 5e4
     assert nrmse(forces[0], forces[1]) < 0.05

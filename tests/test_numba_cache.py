@@ -153,6 +153,6 @@ def test_the_rig_plant_sees_an_edit_of_the_damper_physics(tmp_path):
     _edit(damper, "    ds[DS_E] += power * dt\n    return force\n", "    ds[DS_E] += power * dt\n    return force + 1000.0\n")
     after = _run(tmp_path, script)
     assert after["hits"] == 0
-    t, x, v, f, temperature, volt = after["last"]
+    t, x, v, f, temperature, volt = after["last"][:6]  # SR_T … SR_VOLT (SR_CURR, SR_XREF follow)
     assert [t, x, v, temperature, volt] == [before["last"][i] for i in (0, 1, 2, 4, 5)]
     assert f == pytest.approx(before["last"][3] + 1000.0, abs=1e-6)

@@ -4,7 +4,10 @@ The log's SAMPLE frames after the run's SAMPLE_CONFIG go through the same ``Capt
 in the log opens the next step's window (warm-up discarded, cycles recorded, from the source
 run's sequence). A sine command that arrives before the window is full restarts the same step
 (an attempt the operator held). Voltage comes from the source run's step documents (the amplifier
-is not on the CAN bus); temperature from the logged RIG_STATUS frames.
+is not on the CAN bus); temperature from the logged RIG_STATUS frames. A streamed step starts at its
+STREAM command (window: ``warmup_s`` discarded, then its reference's duration + 0.5 s). The monitor's
+columns and ``voltage_command_v`` are not replayed (NaN): SAMPLE_MONITOR is not decoded here and the
+voltage commands travel on the amplifier's serial line.
 """
 
 from __future__ import annotations
@@ -25,6 +28,8 @@ from pzdrig.service.storage.run_store import RunJsonWriter, read_run_json, run_d
 from pzdrig.service.storage.segments import SegmentWriter
 
 SINE_MODE = 1
+STREAM_MODE = 4  # WAVEFORM_CMD.waveform_mode STREAM: a streamed step's start
+STREAM_TAIL_S = 0.5  # as the engine's StreamedStep window
 
 
 def find_can_log(directory: Path) -> Path:
@@ -79,10 +84,13 @@ def replay_run(db: Database, runs_dir: Path, source_run_id: str, new_run_id: str
         if window is None:
             return
         step = sequence.steps[window.index]
+        excitation = step.excitation
         router.emit("step", {"index": window.index, "voltage_v": step.voltage_v,
                              "voltage_measured_v": measured.get(window.index),
-                             "frequency_hz": step.excitation.frequency_hz,
-                             "amplitude_mm": step.excitation.amplitude_mm, "offset_mm": step.excitation.offset_mm,
+                             "frequency_hz": getattr(excitation, "frequency_hz", 0.0),
+                             "amplitude_mm": getattr(excitation, "amplitude_mm", None),
+                             "offset_mm": getattr(excitation, "offset_mm", 0.0),
+                             "motion": excitation.model_dump(mode="json"),
                              "warmup_cycles": step.warmup_cycles, "cycles": step.cycles,
                              "samples": window.recorded, "discarded_samples": window.discarded,
                              "first_time_s": window.first_time_s, "last_time_s": window.last_time_s})
@@ -106,7 +114,7 @@ def replay_run(db: Database, runs_dir: Path, source_run_id: str, new_run_id: str
                     capture.damper_temperature_c = float(values["damper_temperature_c"])
                 elif msg.arbitration_id == waveform_id:
                     values = database.decode_message(waveform_id, msg.data, decode_choices=False)
-                    if int(values["waveform_mode"]) != SINE_MODE:
+                    if int(values["waveform_mode"]) not in (SINE_MODE, STREAM_MODE):
                         continue
                     if window is not None and not window.done.is_set():
                         index = window.index  # the attempt was held: restart the same step
@@ -120,8 +128,9 @@ def replay_run(db: Database, runs_dir: Path, source_run_id: str, new_run_id: str
                     step = sequence.steps[index]
                     rate = sequence.sample_rate_hz
                     capture.voltage_v = float(measured.get(index) or step.voltage_v)
-                    window = capture.begin_step(index, round(step.warmup_cycles * rate / step.excitation.frequency_hz),
-                                                round(step.cycles * rate / step.excitation.frequency_hz),
+                    tail_s = STREAM_TAIL_S if step.streamed else 0.0
+                    window = capture.begin_step(index, round(step.warmup_duration_s * rate),
+                                                round((step.duration_s - step.warmup_duration_s + tail_s) * rate),
                                                 not_before_s=msg.timestamp)
                     next_step = index + 1
         close_window()

@@ -17,7 +17,8 @@ import pytest
 
 from tests.service.conftest import TERMINAL, short_sequence
 
-EXPORT_COLUMNS = ["time_s", "displacement_m", "velocity_m_s", "force_n", "voltage_v", "damper_temperature_c", "step"]
+EXPORT_COLUMNS = ["time_s", "displacement_m", "velocity_m_s", "force_n", "voltage_v", "damper_temperature_c", "step",
+                  "stack_voltage_v", "stack_current_a", "displacement_setpoint_m", "voltage_command_v"]
 
 
 def start(api, sequence: dict) -> str:
@@ -87,7 +88,12 @@ def test_exports_csv_parquet_mf4(sim_api, completed_run: str) -> None:
         force = mdf.get("force_n")
         assert force.unit == "N" and len(force.samples) == 1000
         np.testing.assert_allclose(force.timestamps, csv["time_s"].to_numpy(), atol=1e-9)
+        stack = mdf.get("stack_voltage_v")  # the monitor (on at 500 Hz): the measured stack voltage per sample
+        assert stack.unit == "V" and np.isfinite(stack.samples).mean() > 0.99
+        np.testing.assert_allclose(stack.samples, csv["stack_voltage_v"].to_numpy(), atol=1e-6)
+        assert mdf.get("voltage_command_v").unit == "V"
         mdf.close()
+    assert csv.groupby("step")["voltage_command_v"].unique().map(list).tolist() == [[0.0], [60.0]]
     png = sim_api.get(f"/runs/{completed_run}/plots/loops.png", params={"kind": "fx"})
     assert png.headers["content-type"] == "image/png" and png.content[:8] == b"\x89PNG\r\n\x1a\n"
     summary = sim_api.get(f"/runs/{completed_run}/summary").json()

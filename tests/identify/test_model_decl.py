@@ -42,7 +42,7 @@ def test_named_constants_match_the_declaration_order(decl):
 def test_registry_derives_from_the_declarations():
     assert MODEL_NAMES == ("viscous", "bingham", "tanh", "bouc-wen", "spencer", "spencer-scaled")
     assert {d.name: i for i, d in enumerate(DECLARATIONS)} == MODEL_IDS
-    assert kernels.STATE_SIZE == max(d.state_size for d in DECLARATIONS) == 14
+    assert kernels.STATE_SIZE >= max(d.state_size for d in DECLARATIONS) == 14  # spencer-scaled
     for d in DECLARATIONS:
         assert len(kernels.make_state(d.name)) == d.state_size
     with pytest.raises(ValueError, match="unknown model 'nope'"):

@@ -6,7 +6,7 @@ Rules (rig/protocol/README.md, "Setpoint stream"):
   ``setpoint_reset`` empties the ring (playing stops: hold), state IDLE, next counter 0.
 - SETPOINT_STREAM in IDLE/FILLING/PLAYING: its counter must be the last + 1 (mod 256), else
   SETPOINT_GAP (HOLD, state FAULT). A frame with 0 points, a point beyond the stroke limit, a step
-  beyond the velocity limit, more points than free, or a frame after the end frame is COMMAND_INVALID
+  beyond the velocity limit (+ one 0.01 mm quantum), more points than free, or a frame after the end frame is COMMAND_INVALID
   (the stream is lost: setpoint state FAULT, and HOLD + rig FAULT if it was playing). Frames in DONE
   or FAULT (late frames of a stopped stream) are ignored.
 - WAVEFORM_CMD STREAM: needs FILLING with >= 2 points (else COMMAND_INVALID); rig RUNNING.
@@ -132,7 +132,8 @@ class FirmwareSetpoints(FirmwareSupervision):
         for point in points:
             if abs(point) > stroke:
                 return point * 1e3
-            if previous is not None and abs(point - previous) / self.point_period_s > velocity:
+            # one wire quantum (0.01 mm) of slack: rounding both ends of a step at the limit may add it
+            if previous is not None and (abs(point - previous) - 1e-5) / self.point_period_s > velocity:
                 return (point - previous) / self.point_period_s * 1e3
             previous = point
         return None

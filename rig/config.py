@@ -51,6 +51,12 @@ class RigLimits(BaseModel):
     stroke_limit_m: float = Field(0.05, gt=0.0, le=0.32767, description="|displacement| limit, m")
     force_limit_n: float = Field(20_000.0, gt=0.0, le=32_767.0, description="|force| limit, N")
     velocity_limit_m_s: float = Field(1.0, gt=0.0, le=3.2767, description="|velocity| limit, m/s")
+    acceleration_limit_m_s2: float = Field(
+        50.0, gt=0.0, le=10_000.0,
+        description="|acceleration| limit of a streamed reference (checked before a run by its planner), m/s²")
+    servo_bandwidth_hz: float = Field(
+        25.0, gt=0.0, le=1_000.0,
+        description="highest reference frequency the actuator's servo follows (the sim's: 25 Hz), Hz")
     damper_temperature_limit_c: float = Field(80.0, gt=0.0, le=200.0, description="damper oil temperature limit, °C")
     voltage_min_v: float = Field(VOLTAGE_MIN_V, ge=VOLTAGE_MIN_V, le=VOLTAGE_MAX_V, description="lowest stack voltage, V")
     voltage_max_v: float = Field(VOLTAGE_MAX_V, ge=VOLTAGE_MIN_V, le=VOLTAGE_MAX_V, description="highest stack voltage, V")

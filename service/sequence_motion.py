@@ -18,6 +18,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, model_validat
 from pzdrig.service import waveforms
 from pzdrig.service.sequence_limits import MAX_STREAM_S, POINT_PERIOD_S, LimitError, RigEnvelope
 
+MULTISINE_MAX_TERMS = 2e7  # frequencies x points of one multisine: its generation stays well under a second
 PLAYBACK_CONTENT_ABOVE_SERVO_MAX = 0.02
 """Largest r.m.s. fraction of a playback's content above the servo bandwidth (the servo would not
 follow it: the recorded motion would differ from the file by more than 2 %)."""
@@ -70,7 +71,10 @@ class StreamedMotion(BaseModel):
         return []
 
     def limit_errors(self, envelope: RigEnvelope, prefix: str) -> list[LimitError]:
-        x_m = self.points(POINT_PERIOD_S)
+        try:
+            x_m = self.points(POINT_PERIOD_S)
+        except ValueError as exc:  # a reference that cannot be made (e.g. an empty band) is refused, not a 500
+            return [LimitError(prefix, str(exc), None)]
         errors = self.band_errors(envelope, prefix, x_m)
         reach_mm, stroke_mm = float(np.max(np.abs(x_m))) * 1e3, envelope.stroke_m * 1e3
         if reach_mm > stroke_mm:
@@ -101,6 +105,12 @@ class TriangleExcitation(StreamedMotion):
     stroke_field: ClassVar[str] = "amplitude_mm"
     velocity_field: ClassVar[str] = "velocity_mm_s"
     acceleration_field: ClassVar[str] = "acceleration_mm_s2"
+
+    @model_validator(mode="after")
+    def _length(self) -> TriangleExcitation:
+        if self.duration_s > MAX_STREAM_S:
+            raise ValueError(f"the triangle lasts {self.duration_s:.0f} s, more than {MAX_STREAM_S:g} s")
+        return self
 
     def moves(self) -> list[waveforms.Move]:
         return waveforms.triangle_moves(self.amplitude_mm * 1e-3, self.velocity_mm_s * 1e-3,
@@ -152,6 +162,10 @@ class RandomExcitation(StreamedMotion):
     def _band(self) -> RandomExcitation:
         if self.band_high_hz <= self.band_low_hz:
             raise ValueError(f"band_high_hz={self.band_high_hz} must be above band_low_hz={self.band_low_hz}")
+        resolution_hz = 1.0 / (self.duration_s + POINT_PERIOD_S)
+        if math.floor(self.band_high_hz / resolution_hz) < max(1, math.ceil(self.band_low_hz / resolution_hz)):
+            raise ValueError(f"the band {self.band_low_hz:g}..{self.band_high_hz:g} Hz holds no frequency of a "
+                             f"{self.duration_s:g} s record (resolution 1 / duration_s = {resolution_hz:.3g} Hz)")
         return self
 
     def points(self, point_period_s: float = POINT_PERIOD_S) -> np.ndarray:
@@ -192,6 +206,10 @@ class MultisineExcitation(StreamedMotion):
             raise ValueError(f"f_max_hz={self.f_max_hz} must be >= f_min_hz={self.f_min_hz}")
         if self.frequencies_hz is not None and min(self.frequencies_hz) <= 0.0:
             raise ValueError("frequencies_hz must be > 0 Hz")
+        terms = len(self.frequencies()) * self.duration_s / POINT_PERIOD_S
+        if terms > MULTISINE_MAX_TERMS:
+            raise ValueError(f"{len(self.frequencies())} frequencies over {self.duration_s:g} s are {terms:.3g} sine "
+                             f"values, more than {MULTISINE_MAX_TERMS:.0e} (fewer frequencies or a shorter record)")
         return self
 
     def frequencies(self) -> np.ndarray:

@@ -129,7 +129,9 @@ def multisine(amplitude_m: float, frequencies_hz: np.ndarray, phases: np.ndarray
               fade_s: float) -> np.ndarray:
     """Equal-amplitude sines, scaled so that max |x| = ``amplitude_m``, then faded, m."""
     t = np.arange(int(round(duration_s / dt_s)) + 1) * dt_s
-    x = np.sin(2.0 * np.pi * np.outer(t, frequencies_hz) + phases).sum(axis=1)
+    x = np.zeros_like(t)
+    for frequency, phase in zip(frequencies_hz, phases, strict=True):  # one term at a time: memory of one record
+        x += np.sin(2.0 * np.pi * frequency * t + phase)
     return fade(x * (amplitude_m / float(np.max(np.abs(x)))), dt_s, fade_s)
 
 

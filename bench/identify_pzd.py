@@ -18,7 +18,7 @@ import sys
 import time
 
 import numpy as np
-from pzdrig.identify.export_pzd import export_document
+from pzdrig.identify.export_pzd import export_document, validity_from_records
 from pzdrig.identify.model_pzd import PARAM_NAMES, fit_pzd, nrmse
 from pzdrig.identify.step_times import force_step_times
 from pzdrig.rig.sim import records as rec
@@ -84,7 +84,8 @@ def main(argv: list[str] | None = None) -> dict:
     train = rec.identification_records(args.duration, seed=0, noise=True)
     t_records = time.perf_counter() - t0
     model = fit_pzd(train)
-    print(f"records {t_records:.1f} s ({sum(len(r) for r in train)} samples), fit {model.fit_info['fit_time_s']:.1f} s"
+    print(f"records {t_records:.1f} s ({sum(len(r) for r in train)} samples), fit {model.fit_info['fit_time_s']:.1f} s wall, "
+          f"{model.fit_info['fit_cpu_s']:.1f} s CPU"
           f" ({model.fit_info['nfev']} evaluations)")
     held = {}
     for dwell in (0.001, 0.01):
@@ -106,11 +107,11 @@ def main(argv: list[str] | None = None) -> dict:
         fixed = " (fixed)" if k in model.fit_info["fixed"] else ""
         print(f"  {k:18s} {p['identified']:12.5g}  simulator {p['simulator']:12.5g}{fixed}")
     if args.export:
-        doc = export_document(model, metrics={"held_out": held})
+        doc = export_document(model, validity=validity_from_records(train), metrics={"held_out": held})
         with open(args.export, "w") as fh:
             json.dump(doc, fh, indent=1)
         print(f"export: {args.export} (c_eq {doc['c_min_n_s_per_m']:.0f} .. {doc['c_max_n_s_per_m']:.0f} N*s/m)")
-    result = {"fit_time_s": model.fit_info["fit_time_s"], "nfev": model.fit_info["nfev"], "held_out": held,
+    result = {"fit_time_s": model.fit_info["fit_time_s"], "fit_cpu_s": model.fit_info["fit_cpu_s"], "nfev": model.fit_info["nfev"], "held_out": held,
               "steps": steps, "parameters": params}
     print(json.dumps(result))
     return result

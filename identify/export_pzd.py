@@ -14,7 +14,7 @@ import math
 import numpy as np
 from pzdrig.identify import kernels
 from pzdrig.identify.kernel_pzd import PZD_DECL
-from pzdrig.identify.model_pzd import PARAM_NAMES, PZD_PARAMS, PzdModel
+from pzdrig.identify.model_pzd import PARAM_NAMES, PZD_PARAMS, PzdModel, command_of
 
 SCHEMA = "pzdrig.controller-model/1"
 MODEL_NAME = PZD_DECL.name
@@ -37,6 +37,28 @@ def equivalent_damping(model: PzdModel, voltage_v: float, amplitude_m: float = 0
     last = slice(n - n_cyc - 1, n)
     energy = float(np.sum(0.5 * (f[last][1:] + f[last][:-1]) * np.diff(x[last])))
     return energy / (math.pi * omega * amplitude_m**2)
+
+
+def validity_from_records(records: list, power_fraction: float = 0.98) -> dict:
+    """Validity ranges of a model identified from ``records``: peak |x - mean| and |v|, the command's
+    range, and the band (Hz) holding ``power_fraction`` of the displacement power (its central part)."""
+    amp = max(float(np.max(np.abs(np.asarray(r.displacement_m) - np.mean(r.displacement_m)))) for r in records)
+    vel = max(float(np.max(np.abs(r.velocity_m_s))) for r in records)
+    u = np.concatenate([command_of(r) for r in records])
+    freqs, power = [], []
+    for r in records:
+        x = np.asarray(r.displacement_m, float) - np.mean(r.displacement_m)
+        dt = float(np.median(np.diff(r.time_s)))
+        freqs.append(np.fft.rfftfreq(len(x), dt)[1:])
+        power.append(np.abs(np.fft.rfft(x))[1:] ** 2)
+    f, p = np.concatenate(freqs), np.concatenate(power)
+    order = np.argsort(f)
+    cum = np.cumsum(p[order]) / np.sum(p)
+    tail = 0.5 * (1.0 - power_fraction)
+    band = [float(f[order][np.searchsorted(cum, tail)]), float(f[order][min(np.searchsorted(cum, 1.0 - tail),
+                                                                           len(f) - 1)])]
+    return {"amplitude_m": [0.0, amp], "velocity_m_s": [0.0, vel], "frequency_hz": band,
+            "input": [float(u.min()), float(u.max())]}
 
 
 def export_document(model: PzdModel, voltages_v: np.ndarray | None = None, amplitude_m: float = 0.022,

@@ -38,7 +38,8 @@ def bounds(spec: ParamDecl, scales: Scales) -> tuple[float, float]:
     return bound_value(spec.lo, scales), bound_value(spec.hi, scales)
 
 
-def _command(record) -> np.ndarray:
+def command_of(record) -> np.ndarray:
+    """The commanded voltage per sample (V): ``voltage_command_v``, else ``input_u``."""
     u = getattr(record, "voltage_command_v", None)
     return np.asarray(record.input_u if u is None else u, float)
 
@@ -92,7 +93,7 @@ def _concat(records: list) -> tuple[np.ndarray, ...]:
     starts = np.concatenate([[0], np.cumsum([len(r.time_s) for r in records])]).astype(np.int64)
     cat = [np.ascontiguousarray(np.concatenate([np.asarray(getattr(r, k), float) for r in records]))
            for k in ("time_s", "displacement_m", "velocity_m_s")]
-    u = np.ascontiguousarray(np.concatenate([_command(r) for r in records]))
+    u = np.ascontiguousarray(np.concatenate([command_of(r) for r in records]))
     return cat[0], cat[1], cat[2], u, starts
 
 
@@ -108,7 +109,7 @@ def fit_pzd(records: list, start: dict[str, float] | None = None, fixed: dict[st
 
     ``start``: starting values (default ``initial_values``); ``fixed``: parameters held (default
     ``DEFAULT_FIXED``); ``skip_s``: seconds at the start of each record left out of the cost."""
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     fixed = dict(DEFAULT_FIXED if fixed is None else fixed)
     vals = {**initial_values(records), **(start or {}), **fixed}
     free = [s for s in PZD_PARAMS if s.name not in fixed]
@@ -151,5 +152,6 @@ def fit_pzd(records: list, start: dict[str, float] | None = None, fixed: dict[st
     model.values = from_theta(sol.x)
     model.fit_info = {"cost": float(sol.cost), "nfev": int(sol.nfev), "status": int(sol.status),
                       "message": str(sol.message), "fit_time_s": time.perf_counter() - t0,
+                      "fit_cpu_s": time.process_time() - c0,
                       "samples": int(len(t)), "free": [s.name for s in free], "fixed": fixed}
     return model

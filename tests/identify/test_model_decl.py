@@ -194,3 +194,24 @@ def test_lag_and_rate_limit_identified_with_the_rest(seed):
     assert fitted.input_rate_limit_per_s == pytest.approx(25.0, rel=0.03)
     assert fitted.values["c[u=0]"] == pytest.approx(1000.0, rel=0.01)
     assert fitted.values["c[u=1]"] == pytest.approx(10000.0, rel=0.01)
+
+
+def test_an_export_written_before_the_declarations_runs_bit_identically():
+    """A spencer export written (and run) by the code before issue 12 (commit 8d2d377: input lag 4 ms,
+    no rate-limit field): it loads, its state is spencer's, and both the controller path (force_trace
+    on the exported coeffs) and the predict path (the model rebuilt from the document) give exactly the
+    forces that code gave."""
+    import json
+
+    from pzdrig.identify.export import load_controller_model, model_from_export
+
+    folder = Path(__file__).with_name("old_exports")
+    model = load_controller_model(folder / "spencer_before_issue12.json")
+    expected = np.array(json.loads((folder / "spencer_before_issue12.forces.json").read_text())["force_n"])
+    t = np.arange(len(expected)) * 1e-3
+    x, v = 0.01 * np.sin(2 * np.pi * 1.3 * t), 0.01 * 2 * np.pi * 1.3 * np.cos(2 * np.pi * 1.3 * t)
+    u = (np.floor(t / 0.2) % 2).astype(float)
+    assert model.input_lag_s == 0.004 and model.input_rate_limit_per_s == 0.0
+    assert len(model.make_state()) == 6
+    np.testing.assert_array_equal(model.force_trace(t, x, v, u), expected)
+    np.testing.assert_array_equal(model_from_export(model.document).simulate(t, x, v, u), expected)

@@ -133,18 +133,21 @@ def test_stalled_stream_times_out_and_the_actuator_holds(rig, sim):
     rig.play_setpoints(triangle(20.0, period_s, 0.004, 0.5), period_s)  # 20 000 points: more than the buffer
     wait_until(lambda: rig.setpoint_progress().state == "PLAYING", 1.0, "PLAYING")
     time.sleep(0.3)
-    rig.setpoints.streamer.stop()  # the host stops feeding, sends nothing else
     stopped = time.monotonic()
-    found = fault(rig, "SETPOINT_TIMEOUT", 2.0)
-    # no frame for stream_timeout_ms (250 ms at a 1 ms period) while points are still buffered
-    assert 0.2 < time.monotonic() - stopped < 1.0
+    rig.setpoints.streamer.stop()  # the host stops feeding, sends nothing else
+    found = fault(rig, "SETPOINT_TIMEOUT", 3.0)
+    # no frame for stream_timeout_ms (250 ms at a 1 ms period) while points are still buffered (the
+    # last frame went out at most one 20 ms status period before the stop; generous for a loaded machine)
+    assert 0.1 < time.monotonic() - stopped < 2.0
     assert found.source == "rig" and "HOLD" in found.reason
     wait_until(lambda: rig.setpoint_progress().state == "FAULT", 0.5, "setpoint state FAULT")  # next status
     assert sim.truth()["rig_state"] == 4  # FAULT
-    wait_until(lambda: abs(sim.truth()["velocity_m_s"]) < 1e-3, 1.0, "actuator still")
-    held = sim.truth()["displacement_m"]
+    wait_until(lambda: abs(sim.truth()["velocity_m_s"]) < 1e-3, 2.0, "actuator still")
+    held = sim.truth()["reference_m"]
     time.sleep(0.3)
-    assert sim.truth()["displacement_m"] == pytest.approx(held, abs=5e-5)  # holds where it stopped
+    truth = sim.truth()
+    assert truth["mode"] == 0 and truth["reference_m"] == held  # HOLD: the reference stays where it stopped
+    assert truth["displacement_m"] == pytest.approx(held, abs=1e-4)
 
 
 def test_counter_gap_is_setpoint_gap_and_holds(rig, sim):

@@ -9,9 +9,10 @@ import math
 
 import numpy as np
 import pytest
+from pzd_helpers import fitted_pzd
 from pzdrig.identify.export_pzd import equivalent_damping, export_document
 from pzdrig.identify.kernels import make_state, step
-from pzdrig.identify.model_pzd import PARAM_NAMES, PzdModel, fit_pzd, initial_values, nrmse
+from pzdrig.identify.model_pzd import PARAM_NAMES, PzdModel, initial_values, nrmse
 from pzdrig.identify.step_times import force_step_times
 from pzdrig.rig.sim import records as rec
 from pzdrig.rig.sim.damper import equivalent_damping_true
@@ -19,7 +20,7 @@ from pzdrig.rig.sim.damper import equivalent_damping_true
 
 @pytest.fixture(scope="module")
 def fitted() -> PzdModel:
-    return fit_pzd(rec.identification_records(duration_s=3.0, seed=3, noise=True), max_nfev=200)
+    return fitted_pzd()
 
 
 def test_held_out_random_record_nrmse(fitted: PzdModel) -> None:

@@ -79,5 +79,5 @@ def band_random(mean_v: float, rms_v: float, band_high_hz: float, period_s: floa
     spectrum[0] = 0.0
     u = np.fft.irfft(spectrum, n)
     rms = float(np.sqrt(np.mean(u ** 2)))
-    u = mean_v + (u * (rms_v / rms) if rms > 0.0 else 0.0)
+    u = mean_v + (u * (rms_v / rms) if rms > 0.0 else np.zeros(n))  # no frequency in the band: the mean
     return changes_only(np.arange(n) * period_s, np.clip(u, low_v, high_v), resolution_s)

@@ -100,7 +100,7 @@ class TelegraphInput(InputBase):
 
     kind: Literal["telegraph"] = "telegraph"
     levels_v: list[float] = Field(min_length=2, max_length=16, description="the voltages switched between, V")
-    dwell_s: float = Field(gt=0.0, le=60.0, description="slot length: shortest time at one level, s")
+    dwell_s: float = Field(ge=0.001, le=60.0, description="slot length: shortest time at one level, s")
     random: bool = Field(False, description="random telegraph (True) or PRBS between two levels (False)")
     seed: int = Field(0, ge=0, le=2**32 - 1)
 
@@ -129,8 +129,8 @@ class RandomInput(InputBase):
     kind: Literal["random"] = "random"
     mean_v: float = Field(ge=VOLTAGE_MIN_V, le=VOLTAGE_MAX_V, description="V")
     rms_v: float = Field(gt=0.0, le=200.0, description="r.m.s. about the mean before clipping, V")
-    band_high_hz: float = Field(gt=0.0, le=500.0, description="highest frequency, Hz (<= 1 / (2 period_s))")
-    period_s: float = Field(0.02, gt=0.0, le=10.0, description="time between commands, s")
+    band_high_hz: float = Field(ge=0.001, le=500.0, description="highest frequency, Hz (<= 1 / (2 period_s))")
+    period_s: float = Field(0.02, ge=0.001, le=10.0, description="time between commands, s")
     seed: int = Field(0, ge=0, le=2**32 - 1)
 
     def schedule(self, duration_s: float, base_voltage_v: float, resolution_s: float = POINT_PERIOD_S) -> Commands:

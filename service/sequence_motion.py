@@ -97,9 +97,9 @@ class TriangleExcitation(StreamedMotion):
     offset -> +A, ``cycles`` x (+A -> -A -> +A), -> offset."""
 
     kind: Literal["triangle"] = "triangle"
-    amplitude_mm: float = Field(gt=0.0, le=300.0, description="mm from the offset to each reversal point")
-    velocity_mm_s: float = Field(gt=0.0, le=3000.0, description="constant velocity between reversals, mm/s")
-    acceleration_mm_s2: float = Field(20_000.0, gt=0.0, le=1e6, description="reversal acceleration, mm/s^2")
+    amplitude_mm: float = Field(ge=0.01, le=300.0, description="mm from the offset to each reversal point")
+    velocity_mm_s: float = Field(ge=0.01, le=3000.0, description="constant velocity between reversals, mm/s")
+    acceleration_mm_s2: float = Field(20_000.0, ge=1.0, le=1e6, description="reversal acceleration, mm/s^2")
     cycles: int = Field(2, ge=1, le=1000, description="full triangle periods")
     offset_mm: float = Field(0.0, ge=-300.0, le=300.0, description="mm from neutral")
     stroke_field: ClassVar[str] = "amplitude_mm"
@@ -148,10 +148,10 @@ class RandomExcitation(StreamedMotion):
     ``rms_mm`` r.m.s., faded in and out over ``fade_s``."""
 
     kind: Literal["random"] = "random"
-    rms_mm: float = Field(gt=0.0, le=100.0, description="r.m.s. displacement, mm")
-    band_low_hz: float = Field(0.1, gt=0.0, le=500.0, description="lowest frequency, Hz")
-    band_high_hz: float = Field(gt=0.0, le=500.0, description="highest frequency, Hz (<= the servo bandwidth)")
-    duration_s: float = Field(gt=0.0, le=MAX_STREAM_S, description="s of motion")
+    rms_mm: float = Field(ge=0.01, le=100.0, description="r.m.s. displacement, mm")
+    band_low_hz: float = Field(0.1, ge=0.001, le=500.0, description="lowest frequency, Hz")
+    band_high_hz: float = Field(ge=0.001, le=500.0, description="highest frequency, Hz (<= the servo bandwidth)")
+    duration_s: float = Field(ge=0.01, le=MAX_STREAM_S, description="s of motion")
     seed: int = Field(0, ge=0, le=2**32 - 1)
     fade_s: float = Field(1.0, ge=0.0, le=60.0, description="raised-cosine fade in and out, s")
     stroke_field: ClassVar[str] = "rms_mm"
@@ -184,12 +184,12 @@ class MultisineExcitation(StreamedMotion):
     Schroeder or seeded random phases, scaled to ``amplitude_mm`` total peak, faded in and out."""
 
     kind: Literal["multisine"] = "multisine"
-    amplitude_mm: float = Field(gt=0.0, le=300.0, description="total peak |x|, mm")
+    amplitude_mm: float = Field(ge=0.01, le=300.0, description="total peak |x|, mm")
     frequencies_hz: list[float] | None = Field(None, min_length=1, max_length=500)
-    f_min_hz: float | None = Field(None, gt=0.0, le=500.0)
-    f_max_hz: float | None = Field(None, gt=0.0, le=500.0)
+    f_min_hz: float | None = Field(None, ge=0.001, le=500.0)
+    f_max_hz: float | None = Field(None, ge=0.001, le=500.0)
     count: int | None = Field(None, ge=1, le=500)
-    duration_s: float = Field(gt=0.0, le=MAX_STREAM_S, description="s of motion")
+    duration_s: float = Field(ge=0.01, le=MAX_STREAM_S, description="s of motion")
     phases: Literal["schroeder", "random"] = "schroeder"
     seed: int = Field(0, ge=0, le=2**32 - 1, description="random phases only")
     fade_s: float = Field(1.0, ge=0.0, le=60.0, description="raised-cosine fade in and out, s")

@@ -8,7 +8,11 @@ from pathlib import Path
 import pytest
 from pydantic import ValidationError
 from pzdrig.service.api.errors import limit_of
-from pzdrig.service.sequence_templates import CharacterisationTemplate, FrequencySweepTemplate, VelocitySweepTemplate
+from pzdrig.service.sequence_templates import (
+    CharacterisationTemplate,
+    FrequencySweepTemplate,
+    VelocitySweepTemplate,
+)
 from pzdrig.service.sequences import (
     RigEnvelope,
     Sequence,
@@ -100,3 +104,39 @@ def test_yaml_and_toml_files(tmp_path: Path) -> None:
     (tmp_path / "s.txt").write_text("")
     with pytest.raises(ValueError, match="unknown sequence file type '.txt'"):
         load_sequence_file(tmp_path / "s.txt")
+
+
+def test_the_monitor_halves_the_link_rate_when_on_and_is_on_by_default_only_where_it_fits() -> None:
+    at_3000 = Sequence.model_validate(seq(sample_rate_hz=3000))
+    assert not at_3000.monitor_on(5000.0) and check_against_rig(at_3000, ENVELOPE) == []
+    assert Sequence.model_validate(seq(sample_rate_hz=2500)).monitor_on(5000.0)
+    forced = Sequence.model_validate(seq(sample_rate_hz=3000, monitor=True))
+    errors = check_against_rig(forced, ENVELOPE)
+    assert [(e.field, e.limit) for e in errors] == [("sample_rate_hz", 2500.0)] and "monitor" in errors[0].message
+
+
+def test_field_paths_leave_out_the_kind_tag_pydantic_adds() -> None:
+    from pzdrig.service.api.errors import field_path
+
+    assert field_path(("body", "sequence", "steps", 0, "excitation", "triangle", "amplitude_mm")) == \
+        "sequence.steps[0].excitation.amplitude_mm"
+    assert field_path(("sequence", "steps", 2, "input", "telegraph", "dwell_s")) == "sequence.steps[2].input.dwell_s"
+    assert field_path(("sequence", "name", "random")) == "sequence.name.random"  # a tag only after excitation/input
+
+
+@pytest.mark.parametrize("bad", [
+    {"kind": "triangle", "amplitude_mm": 5e-324, "velocity_mm_s": 5e-324},      # found by the fuzzer: a 500
+    {"kind": "triangle", "amplitude_mm": 300, "velocity_mm_s": 0.01},           # 30 000 s per move
+    {"kind": "random", "rms_mm": 1, "band_low_hz": 0.1, "band_high_hz": 0.2, "duration_s": 1},  # empty band
+    {"kind": "multisine", "amplitude_mm": 1, "f_min_hz": 1, "f_max_hz": 20, "count": 500, "duration_s": 1800},
+])
+def test_a_reference_too_long_or_empty_is_refused_before_any_point_is_made(bad: dict) -> None:
+    with pytest.raises(ValidationError):
+        Sequence.model_validate(seq(steps=[{"voltage_v": 0, "excitation": bad}]))
+
+
+def test_a_random_input_whose_band_holds_no_frequency_is_its_mean() -> None:
+    step = Sequence.model_validate(seq(steps=[{"voltage_v": 0, "excitation": {"frequency_hz": 2, "amplitude_mm": 1},
+                                               "input": {"kind": "random", "mean_v": 40, "rms_v": 10,
+                                                         "band_high_hz": 0.001}}])).steps[0]
+    assert step.voltage_schedule() == [(0.0, 40.0)]

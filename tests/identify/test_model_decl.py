@@ -12,7 +12,7 @@ from id_synth import SCALES, sine
 from pzdrig.identify import kernels, model_registry
 from pzdrig.identify.export import controller_model_from_dict
 from pzdrig.identify.model_decl import COMMON_STATE, HEADER_FIELDS, H, S, constant_name
-from pzdrig.identify.model_registry import DECLARATIONS, MODEL_IDS, MODEL_NAMES
+from pzdrig.identify.model_registry import ALL_DECLARATIONS, DECLARATIONS, MODEL_IDS, MODEL_NAMES
 from pzdrig.identify.models import DamperModel
 
 README = Path(model_registry.__file__).with_name("README.md")
@@ -24,7 +24,7 @@ def _namedtuples(module) -> dict[tuple[str, ...], tuple]:
             if isinstance(v, tuple) and hasattr(v, "_fields") and all(isinstance(i, int) for i in v)}
 
 
-@pytest.mark.parametrize("decl", DECLARATIONS, ids=lambda d: d.name)
+@pytest.mark.parametrize("decl", ALL_DECLARATIONS, ids=lambda d: d.name)
 def test_named_constants_match_the_declaration_order(decl):
     """The kernel's module holds the constants for exactly this parameter and state order."""
     module = sys.modules[decl.kernel.py_func.__module__]

@@ -1,11 +1,13 @@
 """SetpointStreamer: keeps the rig's setpoint buffer filled from a displacement array (thread of its own).
 
 Sequence: SETPOINT_CONFIG with reset -> wait for SETPOINT_STATUS IDLE (its ``buffer_free`` is the
-capacity) -> SETPOINT_STREAM frames (3 points each, the last one with ``setpoint_end``) as far as the
-buffer and the in-flight window allow -> WAVEFORM_CMD STREAM -> on every SETPOINT_STATUS (20 ms),
-more frames into the space freed. Flow control: the status's ``setpoint_last_counter`` says how many
-frames the rig has accepted, so points in flight = sent - accepted; at most ``max_frames_in_flight``
-(< 256, the counter's wrap) frames are unconfirmed. The thread ends after the end frame.
+capacity) -> SETPOINT_STREAM frames (3 points each, the last one with ``setpoint_end``) into the free
+space, at most ``max_frames_per_wake`` per status -> WAVEFORM_CMD STREAM once ``start_points`` are
+sent (half the buffer, or all) -> on every SETPOINT_STATUS (20 ms) more frames into the space freed.
+Flow control from the status alone (rig/protocol/README.md): the rig holds
+``capacity - buffer_free + max(points_played - 1, 0)`` points of this stream, so points in flight =
+sent - that, and the free space left = ``buffer_free`` - in flight; a late status only makes the
+estimate conservative. The thread ends after the end frame.
 
 The reader thread only stores the status and sets an event (``on_status``): it never waits on the
 streamer. The streamer's death (any exception, a failed send, no SETPOINT_STATUS for
@@ -25,24 +27,26 @@ import numpy as np
 from pzdrig.rig.drivers.actuator import POINTS_PER_FRAME, HydraulicActuator, SetpointStatusFrame
 from pzdrig.rig.protocol.enums import SetpointState
 
-NO_COUNTER = 255
-"""``setpoint_last_counter`` after a reset, before the first frame."""
+MAX_FRAMES_PER_WAKE = 120
+"""SETPOINT_STREAM frames sent per SETPOINT_STATUS at most (360 points per 20 ms: 1.8× the fastest
+consumption, 100 µs per point; a burst of 120 frames is ≈ 16 ms of a 1 Mbit/s bus, and 0x113 outranks
+SAMPLE there)."""
 
 
 class SetpointStreamer:
     """Streams ``points_m`` (m, one per ``point_period_s``) to the rig; see the module docstring."""
 
     def __init__(self, actuator: HydraulicActuator, points_m: np.ndarray, point_period_s: float,
-                 stream_timeout_s: float, on_dead: Callable[[str], None], *, max_frames_in_flight: int = 240,
-                 status_timeout_s: float = 0.5) -> None:
-        if not 1 <= max_frames_in_flight < 256:
-            raise ValueError(f"max_frames_in_flight = {max_frames_in_flight} (limit 1…255: the 8-bit counter)")
+                 stream_timeout_s: float, on_dead: Callable[[str], None], *,
+                 max_frames_per_wake: int = MAX_FRAMES_PER_WAKE, status_timeout_s: float = 0.5) -> None:
         self.actuator = actuator
         self.points_m = np.asarray(points_m, dtype=float)
         self.point_period_s = float(point_period_s)
         self.stream_timeout_s = float(stream_timeout_s)
         self.on_dead = on_dead
-        self.max_frames_in_flight = max_frames_in_flight
+        self.max_frames_per_wake = max_frames_per_wake
+        self.capacity = 0  # the rig's buffer, points (from the IDLE status after the reset)
+        self.start_points = 0
         self.status_timeout_s = status_timeout_s
         self.frames_total = -(-len(self.points_m) // POINTS_PER_FRAME)
         self.frames_sent = 0
@@ -113,6 +117,8 @@ class SetpointStreamer:
         if status is None:
             return
         self.reset_confirmed = True
+        self.capacity = status.buffer_free
+        self.start_points = min(len(self.points_m), max(self.capacity // 2, 2))
         self._send_budget(status)
         while not self._stop.is_set() and not self.finished:
             status = self._wait_status(lambda s: True, "while streaming")
@@ -138,21 +144,17 @@ class SetpointStreamer:
             self._status_event.wait(left)
         return None
 
-    def _accepted_frames(self, status: SetpointStatusFrame) -> int:
-        """Frames the rig had accepted at ``status``: the latest sent frame whose counter it names."""
-        n = self.frames_sent
-        if status.state == SetpointState.IDLE.name or n == 0:
+    def _rig_holds(self, status: SetpointStatusFrame) -> int:
+        """Points of this stream the rig had received at ``status``: written = capacity - free + released."""
+        if status.state == SetpointState.IDLE.name:
             return 0
-        last_index = n - 1 - ((n - 1 - status.last_counter) % 256)
-        return max(last_index + 1, 0)
+        return self.capacity - status.buffer_free + max(status.points_played - 1, 0)
 
     def _send_budget(self, status: SetpointStatusFrame) -> None:
-        accepted = self._accepted_frames(status)
-        in_flight_points = self.points_sent - min(accepted * POINTS_PER_FRAME, len(self.points_m))
-        free_points = status.buffer_free - in_flight_points
-        free_frames = self.max_frames_in_flight - (self.frames_sent - accepted)
+        free_points = status.buffer_free - (self.points_sent - self._rig_holds(status))
         points = self.points_m
-        while free_frames > 0 and self.frames_sent < self.frames_total and not self._stop.is_set():
+        frames = 0
+        while frames < self.max_frames_per_wake and self.frames_sent < self.frames_total and not self._stop.is_set():
             first = self.frames_sent * POINTS_PER_FRAME
             chunk = points[first:first + POINTS_PER_FRAME]
             if len(chunk) > free_points:
@@ -160,12 +162,12 @@ class SetpointStreamer:
             end = self.frames_sent == self.frames_total - 1
             self.actuator.send_setpoints(self.frames_sent % 256, chunk.tolist(), end=end)
             self.frames_sent += 1
+            frames += 1
             free_points -= len(chunk)
-            free_frames -= 1
             if end:
                 self.finished = True
-        if not self.started and not self._stop.is_set():
-            self.actuator.start_stream()  # after the first frames, on the same link: the rig has them first
+        if not self.started and self.points_sent >= self.start_points and not self._stop.is_set():
+            self.actuator.start_stream()  # after the frames, on the same link: the rig has them first
             self.started = True
 
     def _dead(self, reason: str) -> None:

@@ -82,7 +82,8 @@ class Recorder:
         self.frame_tap.attach(self.can_log, on_error=self.store_failed)
 
     def _live_sample(self, data: dict[str, float]) -> None:
-        self.hub.publish("sample", {"run_id": self.run.run_id, **data})
+        """A decimated sample to the live events; NaN (monitor off, no poll yet) as null: valid JSON."""
+        self.hub.publish("sample", {"run_id": self.run.run_id, **jsonable(data)})
 
     def _start_document(self) -> Document:
         run = self.run

@@ -4,6 +4,7 @@ commands, the input pattern's timing, the recorded window and its new columns, a
 
 from __future__ import annotations
 
+import json
 import tempfile
 from pathlib import Path
 
@@ -165,3 +166,6 @@ def test_the_monitor_is_off_when_asked_and_its_columns_are_nan(bench: Bench) -> 
     doc = bench.documents(run_id)["steps"][0]
     assert doc["voltage_commands"] == [{"time_s": doc["voltage_commands"][0]["time_s"], "voltage_v": 10.0}]
     assert "input" not in doc
+    live = [data for event, data in bench.hub.events if event == "sample"]
+    assert live and all(d["stack_voltage_v"] is None and d["voltage_command_v"] == 10.0 for d in live)
+    json.dumps(live, allow_nan=False)  # strict JSON for the browser: no NaN

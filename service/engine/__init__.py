@@ -1,3 +1,5 @@
 """Run engine: ``engine.RunEngine`` (queue, worker, requests) over ``executor`` (one run), ``procedures``
-(step kinds and their checkpoints), ``recorder`` (a run's records), ``states`` (transitions and
-requests), ``ports`` (``RigPort``, ``Clock``), ``capture``, ``documents``, ``live``, ``can_log``."""
+(the sine step kinds and their checkpoints), ``streamed_steps`` (input patterns, streamed references;
+``command_player`` times their voltage commands), ``step_kinds`` (``procedure_for``), ``recorder`` (a
+run's records), ``states`` (transitions and requests), ``ports`` (``RigPort``, ``Clock``), ``capture``,
+``documents``, ``live``, ``can_log``."""

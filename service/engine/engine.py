@@ -1,7 +1,7 @@
 """The run engine: one run at a time on one rig, a FIFO queue, and every exit path safe.
 
 A worker thread takes the queue's runs and hands each to the ``Executor`` (``executor.py``: arm,
-step procedures, finish, rig safe), whose steps are ``procedures.py`` classes and whose records are
+step procedures, finish, rig safe), whose steps are ``procedures.py``/``streamed_steps.py`` classes and whose records are
 kept by a ``Recorder`` (``recorder.py``). Request threads only set a run's flags (pause, hold,
 resume, abort: each checked against ``states.REQUESTS``) and wake the worker, except ``estop``,
 which calls ``RigPort.estop`` directly, bypassing the queue. The rig and the clock are injected

@@ -36,8 +36,9 @@ def check_setpoints(limits: RigLimits, displacement_m: np.ndarray, point_period_
     points = np.asarray(displacement_m, dtype=float).ravel()
     if len(points) < 2:
         raise ValueError(f"displacement_m has {len(points)} point(s) (limit: at least 2)")
-    if not POINT_PERIOD_MIN_S <= point_period_s <= POINT_PERIOD_MAX_S or \
-            abs(point_period_s * 1e6 - round(point_period_s * 1e6)) > 1e-6:
+    period_us = point_period_s * 1e6  # (100 * 1e-6 is 9.999999999999999e-05: compare whole µs)
+    if not math.isfinite(period_us) or abs(period_us - round(period_us)) > 1e-6 or \
+            not POINT_PERIOD_MIN_S * 1e6 <= round(period_us) <= POINT_PERIOD_MAX_S * 1e6:
         raise ValueError(f"point_period_s = {point_period_s} s is outside {POINT_PERIOD_MIN_S}…{POINT_PERIOD_MAX_S} s "
                          f"or not a whole number of µs (SETPOINT_CONFIG.point_period_us)")
     if not np.all(np.isfinite(points)):

@@ -148,12 +148,13 @@ class HydraulicActuator:
     def configure_setpoints(self, point_period_s: float, stream_timeout_s: float, reset: bool = True) -> float:
         """SETPOINT_CONFIG: point period 100…10000 µs (whole µs), stream timeout 1…1000 ms (whole ms);
         ``reset`` empties the rig's buffer (next counter 0)."""
-        _check_range("point_period_s", point_period_s, 100e-6, 10e-3, "s")
-        _check_range("stream_timeout_s", stream_timeout_s, 1e-3, 1.0, "s")
-        period_us, timeout_ms = point_period_s * 1e6, stream_timeout_s * 1e3
-        if abs(period_us - round(period_us)) > 1e-6 or abs(timeout_ms - round(timeout_ms)) > 1e-6:
+        period_us, timeout_ms = point_period_s * 1e6, stream_timeout_s * 1e3  # compared in whole µs / ms
+        if not (abs(period_us - round(period_us)) <= 1e-6 and abs(timeout_ms - round(timeout_ms)) <= 1e-6):
             raise ValueError(f"point_period_s = {point_period_s} s and stream_timeout_s = {stream_timeout_s} s must be "
                              f"whole µs and ms (wire resolution)")
+        if not (100 <= round(period_us) <= 10_000 and 1 <= round(timeout_ms) <= 1000):
+            raise ValueError(f"point_period_s = {point_period_s} s or stream_timeout_s = {stream_timeout_s} s is outside "
+                             f"0.0001…0.01 s or 0.001…1.0 s")
         return self._link.send_signals("SETPOINT_CONFIG", {"point_period_us": round(period_us),
                                                            "stream_timeout_ms": round(timeout_ms),
                                                            "setpoint_reset": int(reset)})

@@ -203,3 +203,17 @@ def test_a_host_trip_stops_the_streamer(rig, sim):
     assert streamer.frames_sent == sent and not streamer.finished  # nothing more after the trip
     assert "SETPOINT_STREAM_DEAD" not in [f.code for f in rig.faults]  # a stop, not a death
     wait_until(lambda: sim.truth()["mode"] != 3, 1.0, "STREAM left")
+
+
+def test_check_setpoints_takes_the_period_in_whole_microseconds():
+    from pzdrig.rig.setpoints import check_setpoints, stream_timeout_for
+
+    limits = RigLimits()
+    assert len(check_setpoints(limits, np.zeros(3), 100 * 1e-6)) == 3  # 9.999999999999999e-05 s is 100 µs
+    assert len(check_setpoints(limits, np.zeros(3), 10e-3)) == 3
+    for bad in (99e-6, 10.001e-3, 150.5e-6, float("nan")):
+        with pytest.raises(ValueError, match="point_period_s"):
+            check_setpoints(limits, np.zeros(3), bad)
+    with pytest.raises(ValueError, match="not finite"):
+        check_setpoints(limits, np.array([0.0, float("nan")]), 1e-3)
+    assert (stream_timeout_for(1e-3), stream_timeout_for(10e-3), stream_timeout_for(100e-6)) == (0.25, 0.3, 0.25)

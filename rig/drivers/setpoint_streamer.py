@@ -2,8 +2,10 @@
 
 Sequence: SETPOINT_CONFIG with reset -> wait for SETPOINT_STATUS IDLE (its ``buffer_free`` is the
 capacity) -> SETPOINT_STREAM frames (3 points each, the last one with ``setpoint_end``) into the free
-space, at most ``max_frames_per_wake`` per status -> WAVEFORM_CMD STREAM once ``start_points`` are
-sent (half the buffer, or all) -> on every SETPOINT_STATUS (20 ms) more frames into the space freed.
+space, at most ``max_frames_per_wake`` per status while prefilling -> WAVEFORM_CMD STREAM once
+``start_points`` are sent (half the buffer, or all) -> on every SETPOINT_STATUS (20 ms) more frames
+into the space freed (no per-status limit then: the freed space is what the rig consumed, and after
+a late status the catch-up must go out at once).
 Flow control from the status alone (rig/protocol/README.md): the rig holds
 ``capacity - buffer_free + max(points_played - 1, 0)`` points of this stream, so points in flight =
 sent - that, and the free space left = ``buffer_free`` - in flight; a late status only makes the
@@ -28,9 +30,8 @@ from pzdrig.rig.drivers.actuator import POINTS_PER_FRAME, HydraulicActuator, Set
 from pzdrig.rig.protocol.enums import SetpointState
 
 MAX_FRAMES_PER_WAKE = 120
-"""SETPOINT_STREAM frames sent per SETPOINT_STATUS at most (360 points per 20 ms: 1.8× the fastest
-consumption, 100 µs per point; a burst of 120 frames is ≈ 16 ms of a 1 Mbit/s bus, and 0x113 outranks
-SAMPLE there)."""
+"""SETPOINT_STREAM frames sent per SETPOINT_STATUS at most while prefilling (a burst of 120 frames is
+≈ 16 ms of a 1 Mbit/s bus, where 0x113 outranks SAMPLE); the buffer's first half fills in ~6 statuses."""
 
 
 class SetpointStreamer:
@@ -154,7 +155,8 @@ class SetpointStreamer:
         free_points = status.buffer_free - (self.points_sent - self._rig_holds(status))
         points = self.points_m
         frames = 0
-        while frames < self.max_frames_per_wake and self.frames_sent < self.frames_total and not self._stop.is_set():
+        limit = self.max_frames_per_wake if not self.started else self.frames_total
+        while frames < limit and self.frames_sent < self.frames_total and not self._stop.is_set():
             first = self.frames_sent * POINTS_PER_FRAME
             chunk = points[first:first + POINTS_PER_FRAME]
             if len(chunk) > free_points:

@@ -3,8 +3,8 @@
 numba's ``cache=True`` keys a function on its own source file's timestamp only. A cached caller in
 file A that calls a kernel in file B has B's machine code compiled into it, and keeps running it
 after B changes. ``cached_njit`` is ``numba.njit(cache=True)`` whose cache key also holds a digest of
-the kernel's call closure: the source files of every compiled function it calls, followed
-transitively, and the values of the module-level constants (numbers, tuples, arrays, enums) they
+the kernel's call closure: the source files and module names of every compiled function it calls,
+followed transitively, and the values of the module-level constants (numbers, tuples, arrays, enums) they
 read, which numba freezes into the code. An edit of any callee's file changes the key, so the
 caller misses its cache and recompiles once; an unchanged closure loads from the cache as before.
 
@@ -110,6 +110,7 @@ def closure_digest(dispatcher: Dispatcher) -> str:
         py_func = d.py_func
         where = f"{py_func.__module__}.{py_func.__qualname__}"
         parts.add(f"source {py_func.__code__.co_filename} {_source_digest(py_func)}")
+        parts.add(f"module {where}")  # the cached code imports its module by name: a renamed module recompiles
         for name, value in _referenced(py_func):
             if isinstance(value, Dispatcher):
                 todo.append(value)

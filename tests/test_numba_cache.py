@@ -156,3 +156,37 @@ def test_the_rig_plant_sees_an_edit_of_the_damper_physics(tmp_path):
     t, x, v, f, temperature, volt = after["last"][:6]  # SR_T … SR_VOLT (SR_CURR, SR_XREF follow)
     assert [t, x, v, temperature, volt] == [before["last"][i] for i in (0, 1, 2, 4, 5)]
     assert f == pytest.approx(before["last"][3] + 1000.0, abs=1e-6)
+
+
+
+def test_a_file_cached_under_another_module_name_is_compiled_anew(tmp_path):
+    """The same files imported under another module name (pzdrig's folders were once installed as
+    ``identify``, now as ``pzdrig.identify``, from the same files): code cached under the old name refers
+    to that module, so the new name must miss the cache and compile, not load it and fail to import."""
+    _write(tmp_path / "rel/__init__.py", "")
+    _write(tmp_path / "rel/leaf.py", """
+        from pzdrig.numba_cache import cached_njit
+
+
+        @cached_njit
+        def g(x):
+            return 2.0 * x
+        """)
+    _write(tmp_path / "rel/caller.py", """
+        from pzdrig.numba_cache import cached_njit
+
+        from .leaf import g
+
+
+        @cached_njit
+        def f(x):
+            return g(x) + 1.0
+        """)
+    outer = tmp_path / "ns/outer"  # ``outer.rel`` is the same folder; plain ``rel`` is not importable from ns/
+    _write(outer / "__init__.py", f"__path__ = [{str(tmp_path)!r}]\n")
+    def script(name: str) -> str:
+        return CALLER.replace("from demo.caller import f", f"from {name}.caller import f")
+
+    assert _run(tmp_path, script("rel")) == {"value": 7.0, "hits": 0, "misses": 1}
+    assert _run(tmp_path / "ns", script("outer.rel")) == {"value": 7.0, "hits": 0, "misses": 1}
+    assert _run(tmp_path / "ns", script("outer.rel")) == {"value": 7.0, "hits": 1, "misses": 0}

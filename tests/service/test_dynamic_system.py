@@ -64,7 +64,9 @@ def test_voltage_command_column_follows_the_command_list(dynamic_run: dict) -> N
         own = samples[samples["step"] == step["index"]]
         times = np.array([c["time_s"] for c in commands])
         voltages = np.array([c["voltage_v"] for c in commands])
-        assert np.all(np.diff(times) > 0)
+        # in order; two commands may share a time_s: when the reader delivers a backlog of samples (a loaded
+        # host) or a late command meets the next, no sample separates them (the column shows the later)
+        assert np.all(np.diff(times) >= 0)
         in_force = voltages[np.searchsorted(times, own["time_s"].to_numpy(), side="right") - 1]
         np.testing.assert_array_equal(own["voltage_command_v"].to_numpy(), in_force)
         # the commands left on time (host clock: late by thread scheduling only, under the 20 ms loop

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -116,5 +117,16 @@ def _predict(args: argparse.Namespace) -> int:
     mean = mean_metrics(rows)
     print(f"wrote {len(rows)} CSV files to {args.out}")
     if args.json:
-        print(json.dumps({"model": doc["model"]["name"], "tests": rows, "mean": mean}))
+        print(json.dumps(_finite({"model": doc["model"]["name"], "tests": rows, "mean": mean})))
     return 0
+
+
+def _finite(value):
+    """``value`` with every non-finite float replaced by None (strict JSON: a metric a test lacks)."""
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_finite(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value

@@ -18,6 +18,8 @@ from scipy.optimize import differential_evolution, least_squares
 
 RANGE_KNOTS = 5  # knots over the observed input range when no record has a constant input
 LAG_GRID_S = np.geomspace(2e-4, 0.3, 13)
+RATE_TIE = 0.005  # relative error difference below which a higher rate limit (less limiting) wins
+RATE_GRID_SPANS = np.array([1.0, 3.0, 10.0, 30.0, 100.0, 300.0, 1e3, 1e4])  # input spans per second
 COARSE_RATE_HZ = 250.0
 COARSE_CHUNKS = 2
 START_CHUNKS = 4
@@ -108,17 +110,34 @@ def global_start(model: DamperModel, per_level: dict[float, dict[str, float]]) -
 
 
 def varying_cost(model: DamperModel, windows: list[Window], values: dict[str, float], **dynamics: float) -> float:
-    """Weighted squared residuals of the windows whose input changes, with the input dynamics attributes
-    of ``model`` set to ``dynamics``."""
+    """Weighted squared residuals of the windows whose input changes at the fit ``values``, with the
+    input dynamics (``input_lag_s``, ``input_rate_limit_per_s``) given in ``dynamics`` overriding theirs."""
     from dataclasses import replace
 
+    lag, rate = model.input_dynamics(values)
+    settings = {"input_lag_s": lag, "input_rate_limit_per_s": rate, **dynamics}
     varying = [w for w in windows if w.input_range[1] > w.input_range[0]]
-    problem = Problem(replace(model, **dynamics), varying)
+    problem = Problem(replace(model, free_inputs=(), **settings), varying)
     return problem.cost(problem.unit_of(values)) if varying else 0.0
 
 
-def scan_lag(model: DamperModel, windows: list[Window], values: dict[str, float]) -> float:
-    """The input lag (s) of ``LAG_GRID_S`` with the least error on the varying-input windows, the other
-    parameters at ``values`` (a start for the joint fit: the lag's cost can have side minima)."""
-    costs = [varying_cost(model, windows, values, input_lag_s=float(tau)) for tau in LAG_GRID_S]
-    return float(LAG_GRID_S[int(np.argmin(costs))])
+def scan_dynamics(model: DamperModel, windows: list[Window], values: dict[str, float], span: float,
+                  fit_lag: bool = True, lag_s: float = 0.0) -> dict[str, float]:
+    """Starts of the input dynamics for the joint fit, the other parameters at ``values``: the lag of
+    ``LAG_GRID_S`` with the least error on the varying-input windows (no rate limit), then the rate limit
+    of ``RATE_GRID_SPANS`` x ``span`` per second (a limit far above the data's rates: none), then the lag
+    again at that rate (the costs can have side minima; a rate limit above the data's rates has no
+    gradient, so least squares alone would not find it). ``fit_lag`` False: the lag stays ``lag_s``."""
+    def best(name: str, grid: np.ndarray, **fixed: float) -> float:
+        costs = [varying_cost(model, windows, values, **{**fixed, name: float(g)}) for g in grid]
+        return float(grid[int(np.argmin(costs))])
+
+    none = float(RATE_GRID_SPANS[-1] * span)
+    lag = best("input_lag_s", LAG_GRID_S, input_rate_limit_per_s=0.0) if fit_lag else lag_s
+    rates = RATE_GRID_SPANS * span
+    costs = [varying_cost(model, windows, values, input_lag_s=lag, input_rate_limit_per_s=float(r)) for r in rates]
+    # the largest rate within RATE_TIE of the least error: a limit the data do not reach is none
+    rate = float(max(r for r, c in zip(rates, costs, strict=True) if c <= (1.0 + RATE_TIE) * min(costs)))
+    if rate < none and fit_lag:
+        lag = best("input_lag_s", LAG_GRID_S, input_rate_limit_per_s=rate)
+    return {"input_lag_s": lag, "input_rate_limit_per_s": rate} if fit_lag else {"input_rate_limit_per_s": rate}

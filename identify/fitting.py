@@ -14,17 +14,18 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 from pzdrig.identify.fit_start import (
+    RATE_GRID_SPANS,
     fit_level,
     global_start,
     local_fit,
     range_knots,
-    scan_lag,
+    scan_dynamics,
     set_substep_reference,
 )
-from pzdrig.identify.input_lag import lag_from_fit
+from pzdrig.identify.input_lag import input_dynamics_from_fit
 from pzdrig.identify.models import DamperModel, Scales
 from pzdrig.identify.preprocess import PreparedTest
-from pzdrig.identify.problem import Problem, dvalue_dunit, dynamics_param, from_unit
+from pzdrig.identify.problem import Problem, dvalue_dunit, from_unit
 from pzdrig.identify.windows import record_windows
 from threadpoolctl import threadpool_limits
 
@@ -89,16 +90,12 @@ def data_scales(tests: list[PreparedTest]) -> Scales:
                   displacement_m=max(float(np.max(np.abs(t.displacement_m))) for t in tests))
 
 
-def _dynamics_params(model: DamperModel, tests: list[PreparedTest], input_lag_s: float | None) -> list:
-    """The input dynamics to fit with the rest: the lag unless given, and the rate limit where the model
-    has one; none when no record's input changes (constant inputs cannot identify them)."""
+def _free_inputs(tests: list[PreparedTest], input_lag_s: float | None) -> tuple[str, ...]:
+    """The input dynamics to fit with the rest: the lag unless given, and the rate limit; none when no
+    record's input changes (constant inputs cannot identify them)."""
     if not any(t.input_varies for t in tests):
-        return []
-    span = max(float(np.ptp(t.input_u)) for t in tests) or 1.0
-    names = ([] if input_lag_s is not None else ["input_lag_s"])
-    if hasattr(model, "input_rate_limit_per_s") and "input_rate_limit_per_s" not in (model.fixed or {}):
-        names.append("input_rate_limit_per_s")
-    return [dynamics_param(n, span) for n in names]
+        return ()
+    return (*(() if input_lag_s is not None else ("input_lag_s",)), "input_rate_limit_per_s")
 
 
 def fit(model_name: str, tests: list[PreparedTest], seed: int = 0, dependence: dict[str, str] | None = None,
@@ -165,16 +162,26 @@ def _fit(model_name: str, tests: list[PreparedTest], seed: int, dependence: dict
     problem = Problem(model, windows)
     start = global_start(model, per_level)
     set_substep_reference(model, start)
-    dynamics = _dynamics_params(model, tests, input_lag_s)
+    free_inputs = _free_inputs(tests, input_lag_s)
     # with input dynamics to follow, this stage only needs the input dependence roughly
-    z, cost = local_fit(problem, problem.unit_of(start), max_nfev=40 if dynamics else 200)
-    if dynamics:
+    z, cost = local_fit(problem, problem.unit_of(start), max_nfev=40 if free_inputs else 200)
+    if free_inputs:
         values = problem.values(z)
         report(0.8, f"{model_name}: input dynamics with the rest")
-        if input_lag_s is None:
-            model.input_lag_s = scan_lag(model, windows, values)
-        problem = Problem(model, windows, dynamics)
-        z, cost = local_fit(problem, problem.unit_of(values))
+        model = DamperModel.create(model_name, scales, levels, dependence=dependence, fixed=fixed, input_lag_s=lag,
+                                   free_inputs=free_inputs)
+        span = levels[-1] - levels[0] if levels[-1] > levels[0] else 1.0
+        dyn = scan_dynamics(model, windows, {**values, "input_lag_s": lag, "input_rate_limit_per_s": 0.0}, span,
+                            fit_lag="input_lag_s" in free_inputs, lag_s=lag)
+        if dyn.get("input_rate_limit_per_s", 0.0) >= RATE_GRID_SPANS[-1] * span:
+            # no rate limit within the data's rates: it has no gradient there, leave it out (0, none)
+            free_inputs = tuple(n for n in free_inputs if n != "input_rate_limit_per_s")
+            dyn.pop("input_rate_limit_per_s")
+            model = DamperModel.create(model_name, scales, levels, dependence=dependence, fixed=fixed,
+                                       input_lag_s=lag, free_inputs=free_inputs)
+        problem = Problem(model, windows)
+        set_substep_reference(model, {**values, **dyn})
+        z, cost = local_fit(problem, problem.unit_of({**values, **dyn}))
     values = problem.values(z)
     set_substep_reference(model, values)
     z, cost = local_fit(problem, z, max_nfev=30)
@@ -182,8 +189,8 @@ def _fit(model_name: str, tests: list[PreparedTest], seed: int, dependence: dict
     result = summarise(problem, z, seed, time.perf_counter() - started)
     result.per_level = {u: dict(v) for u, v in per_level.items()}
     result.tests = [t.name for t in tests]
-    if dynamics and input_lag_s is None:
-        lag_from_fit(result, problem, tests)
+    if free_inputs:
+        input_dynamics_from_fit(result, problem, tests)
     model.substep_rate_ref = 0.0
     report(1.0, f"{model_name}: done")
     return result

@@ -8,9 +8,8 @@ parameter over all records; ``lag_from_fit`` turns that estimate (standard error
 from the fit's AR(p) sandwich covariance) into an ``InputLagFit`` and checks that the varying-input
 records identify it (their error falls by at least ``MIN_GAIN`` against no lag).
 
-``fit_input_lag`` (tau alone with the other parameters fixed, searched in log tau over
-``TAU_BOUNDS_S``, profile interval) serves ``lag_implied_by``: the lag another force (e.g. a
-simulator's noise-free truth) implies for a fitted model.
+``lag_implied_by``: the lag another force (e.g. a simulator's noise-free truth) implies for a fitted
+model, by the same windows and weights, tau alone searched in log tau over ``TAU_BOUNDS_S``.
 """
 
 from __future__ import annotations
@@ -22,8 +21,7 @@ import numpy as np
 from pzdrig.identify.fit_start import varying_cost
 from pzdrig.identify.models import DamperModel
 from pzdrig.identify.preprocess import PreparedTest
-from pzdrig.identify.uncertainty import ar_sandwich_covariance
-from scipy.optimize import brentq, minimize_scalar
+from scipy.optimize import minimize_scalar
 
 if TYPE_CHECKING:
     from pzdrig.identify.fitting import FitResult
@@ -52,90 +50,73 @@ class InputLagFit:
         return out
 
 
-def _residuals(model: DamperModel, tests: list[PreparedTest], tau_s: float) -> np.ndarray:
-    lagged = replace(model, input_lag_s=float(tau_s))
-    out = []
-    for t in tests:
-        sl = t.steady_slice
-        predicted = lagged.simulate(t.time_s, t.displacement_m, t.velocity_m_s, t.input_u)[sl]
-        measured = t.force_n[sl]
-        out.append((predicted - measured) / (np.max(np.abs(measured)) * np.sqrt(len(measured))))
-    return np.concatenate(out)
+def lag_implied_by(model: DamperModel, tests: list[PreparedTest], forces: list[np.ndarray]) -> InputLagFit | None:
+    """The lag that other forces for the same records imply for ``model`` (e.g. a simulator's noise-free
+    truth, one array per test), by the fit's own estimator: the varying-input ``tests`` with their force
+    replaced by the matching entry of ``forces``, cut into the fit's windows (``identify.windows``) and
+    weighted as there, tau minimising their error with every other parameter of ``model`` fixed (grid in
+    log tau, then Brent). None when it changes the error by less than MIN_GAIN. Only ``tau_s``,
+    ``cost``, ``cost_without_lag`` and ``tests`` are filled (no interval: the forces are not data)."""
+    from pzdrig.identify.windows import record_windows
 
-
-def fit_input_lag(model: DamperModel, tests: list[PreparedTest]) -> InputLagFit | None:
-    """tau from the varying-input ``tests`` with the other parameters of ``model`` fixed; None when the
-    tests do not identify it (the cost changes less than MIN_GAIN between the bounds and the optimum)."""
+    swapped = [replace(t, force_n=np.asarray(f, float)) for t, f in zip(tests, forces, strict=True)
+               if t.input_varies]
+    windows = record_windows(swapped)
     lo, hi = np.log(TAU_BOUNDS_S[0]), np.log(TAU_BOUNDS_S[1])
 
     def cost(log_tau: float) -> float:
-        r = _residuals(model, tests, float(np.exp(log_tau)))
-        return float(r @ r)
+        return varying_cost(model, windows, model.values, input_lag_s=float(np.exp(log_tau)))
 
-    # coarse grid first (the cost can have shallow side minima at long lags), then Brent around the best
     grid = np.linspace(lo, hi, 13)
     costs = [cost(g) for g in grid]
     i = int(np.argmin(costs))
-    a, b = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
-    best = minimize_scalar(cost, bounds=(a, b), method="bounded", options={"xatol": 1e-3})
-    log_tau = float(best.x) if best.fun <= costs[i] else float(grid[i])
-    c_best = min(float(best.fun), costs[i])
-    c_zero = float(np.sum(_residuals(model, tests, 0.0) ** 2))
-    worst_end = max(costs[0], costs[-1], c_zero)
-    if c_best > (1.0 - MIN_GAIN) * worst_end:
+    best = minimize_scalar(cost, bounds=(grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]), method="bounded",
+                           options={"xatol": 1e-4})
+    log_tau, c_best = (float(best.x), float(best.fun)) if best.fun <= costs[i] else (float(grid[i]), costs[i])
+    c_zero = varying_cost(model, windows, model.values, input_lag_s=0.0)
+    if c_best > (1.0 - MIN_GAIN) * c_zero:
         return None
     tau = float(np.exp(log_tau))
-    step = 0.02 * tau
-    r = _residuals(model, tests, tau)
-    jac = ((_residuals(model, tests, tau + step) - _residuals(model, tests, tau - step)) / (2 * step))[:, None]
-    offsets = np.cumsum([0] + [t.steady_slice.stop - t.steady_slice.start for t in tests])
-    cov, _factor = ar_sandwich_covariance(jac, r, offsets)
-    stderr = float(np.sqrt(max(cov[0, 0], 0.0)))
-    jtj = float(jac[:, 0] @ jac[:, 0])
-    return InputLagFit(tau_s=tau, stderr_s=stderr, ci95_s=_profile_interval(cost, log_tau, c_best, stderr, jtj),
-                       cost=c_best, cost_without_lag=c_zero, rmse_over_max=float(np.sqrt(c_best / len(tests))),
-                       tests=[t.name for t in tests],
-                       at_bound=bool(log_tau - lo < 0.05 or hi - log_tau < 0.05))
+    return InputLagFit(tau_s=tau, stderr_s=float("nan"), ci95_s=(tau, tau), cost=c_best, cost_without_lag=c_zero,
+                       rmse_over_max=float(np.sqrt(c_best / len(swapped))), tests=[t.name for t in swapped])
 
 
-def _profile_interval(cost, log_tau: float, c_best: float, stderr: float, jtj: float) -> tuple[float, float]:
-    """Where the cost rises by 1.96^2 J^T J se^2 on each side of tau (se from the noise model): the
-    Wald interval tau +- 1.96 se for a cost quadratic in tau, asymmetric where it is not."""
-    tau = float(np.exp(log_tau))
-    if not np.isfinite(stderr) or stderr <= 0 or jtj <= 0:
-        return (tau, tau)
-    target = c_best + 1.96 ** 2 * jtj * stderr ** 2
-
-    def side(edge: float) -> float:
-        if cost(edge) < target:
-            return float(np.exp(edge))
-        return float(np.exp(brentq(lambda s: cost(s) - target, *sorted((log_tau, edge)), xtol=1e-4)))
-
-    lo_b, hi_b = np.log(TAU_BOUNDS_S[0]), np.log(TAU_BOUNDS_S[1])
-    return (side(lo_b), side(hi_b))
+RATE_NONE_FRACTION = 0.5  # a fitted rate limit above this fraction of its upper bound: none
 
 
-def lag_implied_by(model: DamperModel, tests: list[PreparedTest], forces: list[np.ndarray]) -> InputLagFit | None:
-    """The lag that other forces for the same records imply for ``model`` (e.g. a simulator's noise-free
-    truth, one array per test): ``fit_input_lag`` on copies of the varying-input ``tests`` whose force
-    is replaced by the matching entry of ``forces``."""
-    swapped = [replace(t, force_n=np.asarray(f, float)) for t, f in zip(tests, forces, strict=True)
-               if t.input_varies]
-    return fit_input_lag(model, swapped)
+def _set_input(model: DamperModel, name: str, value: float) -> None:
+    model.values[name] = value
+    setattr(model, name, value)
 
 
-def lag_from_fit(result: FitResult, problem: Problem, tests: list[PreparedTest]) -> None:
-    """Set ``result.input_lag`` from the fitted ``input_lag_s`` estimate, or, when the varying-input
-    records' error falls by less than MIN_GAIN against no lag, warn and set the model's lag to 0."""
-    est = next(e for e in result.estimates if e.name == "input_lag_s")
+def input_dynamics_from_fit(result: FitResult, problem: Problem, tests: list[PreparedTest]) -> None:
+    """Check the fitted input dynamics against the varying-input records: the rate limit is dropped (0,
+    none) when it sits near its upper bound or lowers their error by less than MIN_GAIN; the lag, when
+    fitted, gives ``result.input_lag`` (estimate, standard error and 95 % interval of the joint fit), or,
+    when their error falls by less than MIN_GAIN against no lag, a warning and a lag of 0."""
     model = result.model
     names = [t.name for t in tests if t.input_varies]
-    c_fit = varying_cost(model, problem.windows, model.values, input_lag_s=est.value)
+    by_name = {e.name: e for e in result.estimates}
+    rate = by_name.get("input_rate_limit_per_s")
+    if rate is not None:
+        c_rate = varying_cost(model, problem.windows, model.values)
+        c_free = varying_cost(model, problem.windows, model.values, input_rate_limit_per_s=0.0)
+        spec = next(p.spec for p in problem.free if p.name == rate.name)
+        if rate.value > RATE_NONE_FRACTION * spec.hi or c_rate > (1.0 - MIN_GAIN) * c_free:
+            _set_input(model, rate.name, 0.0)
+            result.warnings[:] = [w for w in result.warnings if not w.startswith(f"parameter {rate.name} ")]
+            result.warnings.append(f"input rate limit: none identified (fitted {rate.value:.4g} /s; the "
+                                   f"varying-input records' error changes {100 * (1 - c_rate / c_free):+.1f} % "
+                                   f"with it): set to 0 (none)")
+    est = by_name.get("input_lag_s")
+    if est is None:
+        return
+    c_fit = varying_cost(model, problem.windows, model.values)
     c_zero = varying_cost(model, problem.windows, model.values, input_lag_s=0.0)
     if c_fit > (1.0 - MIN_GAIN) * c_zero:
         result.warnings.append(f"input lag: not identified by the varying-input tests {names} (the force error "
                                f"changes < {100 * MIN_GAIN:.0f} % with it; fitted {est.value:.3g} s, set to 0)")
-        model.input_lag_s = 0.0
+        _set_input(model, est.name, 0.0)
         return
     result.input_lag = InputLagFit(tau_s=est.value, stderr_s=est.stderr, ci95_s=tuple(est.ci95), cost=c_fit,
                                    cost_without_lag=c_zero, rmse_over_max=float(np.sqrt(c_fit / max(len(names), 1))),

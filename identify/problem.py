@@ -8,7 +8,7 @@ much as a 1 A test, as in the one-cycle metric.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 from pzdrig.identify import kernels
@@ -94,39 +94,15 @@ def dvalue_dunit(p: FreeParam, z: float) -> float:
     return float(s.hi - s.lo)
 
 
-@dataclass(frozen=True)
-class DynamicsSpec:
-    """Bounds of an input dynamics fit variable (a model attribute, not a parameter block)."""
-
-    name: str
-    unit: str
-    lo: float
-    hi: float
-    default: float
-    log: bool = True
-    description: str = ""
-
-
-def dynamics_param(name: str, input_span: float) -> FreeParam:
-    """The fit variable of an input dynamics attribute of ``DamperModel``: ``input_lag_s`` (first-order
-    lag, s, log over 0.1 ms..0.5 s) or ``input_rate_limit_per_s`` (input units/s, log over 0.1..1e4 input
-    spans per second; the top means no limit within the data's bandwidth)."""
-    span = input_span if input_span > 0 else 1.0
-    specs = {"input_lag_s": DynamicsSpec("input_lag_s", "s", 1e-4, 0.5, 0.005, True, "input lag"),
-             "input_rate_limit_per_s": DynamicsSpec("input_rate_limit_per_s", "1/s", 0.1 * span, 1e4 * span,
-                                                    1e4 * span, True, "input rate limit")}
-    return FreeParam(name, name, None, specs[name])  # type: ignore[arg-type]
-
-
 class Problem:
-    """Residuals and a structured finite-difference Jacobian for ``model`` on ``windows``; ``dynamics``:
-    input dynamics fit variables (``dynamics_param``) fitted with the model's parameters."""
+    """Residuals and a structured finite-difference Jacobian for ``model`` on ``windows``; the model's
+    free input dynamics (``DamperModel.free_inputs``: lag, rate limit) are fitted with its parameters."""
 
-    def __init__(self, model: DamperModel, windows: list[Window], dynamics: list[FreeParam] | None = None) -> None:
+    def __init__(self, model: DamperModel, windows: list[Window]) -> None:
         self.model = model
         self.windows = windows
-        self.dynamics = list(dynamics or [])
-        self.free = model.free_params() + self.dynamics
+        self.free = model.free_params()
+        self.dynamics = [p for p in self.free if p.name in getattr(model, "free_inputs", ())]
         self.n_evals = 0
         self._offsets = np.cumsum([0] + [int(w.mask.sum()) for w in windows])
         self._affects = [self._affected(p) for p in self.free]
@@ -147,25 +123,21 @@ class Problem:
         return [i for i, w in enumerate(self.windows) if w.input_range[1] > lo and w.input_range[0] < hi]
 
     def model_coeffs(self, values: dict[str, float]) -> np.ndarray:
-        """The kernel coefficients for fit values (model parameters and input dynamics)."""
-        if not self.dynamics:
-            return self.model.coeffs(values)
-        dyn = {p.name: values[p.name] for p in self.dynamics}
-        return replace(self.model, **dyn).coeffs(values)
+        """The kernel coefficients for fit values (model parameters and free input dynamics)."""
+        return self.model.coeffs(values)
 
     def apply(self, z: np.ndarray) -> None:
-        """Store the fit values ``z`` in the model (its parameters and input dynamics attributes)."""
-        values = self.values(z)
-        for p in self.dynamics:
-            setattr(self.model, p.name, values.pop(p.name))
-        self.model.values = values
+        """Store the fit values ``z`` in the model (also its input dynamics attributes)."""
+        self.model.values = self.values(z)
+        if self.dynamics:
+            self.model.input_lag_s, self.model.input_rate_limit_per_s = self.model.input_dynamics()
 
     def values(self, z: np.ndarray) -> dict[str, float]:
         return {p.name: from_unit(p, float(zi)) for p, zi in zip(self.free, z, strict=True)}
 
     def unit_of(self, values: dict[str, float]) -> np.ndarray:
-        """Unit-box point of ``values``; input dynamics missing from it come from the model (a rate limit
-        of 0, none, maps to its upper bound)."""
+        """Unit-box point of ``values``; free input dynamics missing from it come from the model's
+        attributes (0, none: the lag's lower, the rate limit's upper bound)."""
         def value(p: FreeParam) -> float:
             if p.name in values:
                 return values[p.name]

@@ -16,10 +16,10 @@ TRUE_LAG_S = 0.02
 RATE_HZ = 400.0
 
 
-def _model(name: str = "viscous") -> DamperModel:
+def _model(name: str = "viscous", rate_limit_per_s: float = 0.0) -> DamperModel:
     if name == "viscous":
         model = DamperModel.create("viscous", SCALES, [0.0, 1.0], dependence={"c": "linear"},
-                                   input_lag_s=TRUE_LAG_S)
+                                   input_lag_s=TRUE_LAG_S, input_rate_limit_per_s=rate_limit_per_s)
         model.values = {"c[u=0]": 2000.0, "c[u=1]": 9000.0, "f0": 5.0}
         return model
     model = DamperModel.create("bingham", SCALES, [0.0, 1.0], dependence={"fc": "linear", "c0": "linear"},
@@ -97,6 +97,18 @@ def test_a_switching_test_alone_identifies_the_model_and_its_lag(tmp_path: Path)
     assert result.fit.input_lag.tau_s == pytest.approx(TRUE_LAG_S, rel=0.05)
     for u in (0.0, 1.0):
         assert model.base_value("c", u) == pytest.approx(truth.base_value("c", u), rel=0.03)
+
+
+def test_rate_limit_identified_with_the_lag(tmp_path: Path) -> None:
+    """A switching input whose effective value slews at 5 /s after a 20 ms lag (the amplifier's slew): the
+    joint fit finds both (the grid scan starts the rate limit; least squares alone would not see it)."""
+    truth = _model(rate_limit_per_s=5.0)
+    run_dir = _run(tmp_path, truth, with_switching=True)
+    result = run_identification([run_dir], "viscous", make_plots=False)
+    model = result.fit.model
+    assert model.input_rate_limit_per_s == pytest.approx(5.0, rel=0.05)
+    assert model.input_lag_s == pytest.approx(TRUE_LAG_S, rel=0.1)
+    assert result.controller_export["model"]["coeffs"] == model.coeffs().tolist()
 
 
 def test_lag_from_an_external_file_with_an_input_column(tmp_path: Path) -> None:

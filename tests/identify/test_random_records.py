@@ -1,0 +1,62 @@
+"""Identification from white-noise records alone (Spencer et al. 1997 style): band-limited random
+displacement and random input at 3 kHz from a known Spencer model with an input lag; no constant-input
+test. ``pzdrig identify`` recovers the lag and ``pzdrig predict`` the force of a held-out record."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from id_random import TRUE_LAG_S, random_record, spencer_truth, write_random_manifest
+
+from pzdrig.cli import main
+
+
+@pytest.fixture(scope="module")
+def white_noise(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    truth = spencer_truth()
+    base = tmp_path_factory.mktemp("white-noise")
+    return {"train": write_random_manifest(base / "train", {"wn-train": random_record(truth, seed=1, duration_s=20.0)}),
+            "held": write_random_manifest(base / "held", {"wn-held": random_record(truth, seed=2, duration_s=10.0)}),
+            "base": base}
+
+
+def test_identify_recovers_the_lag_and_predicts_a_held_out_record(white_noise: dict[str, Path], capsys) -> None:
+    out = white_noise["base"] / "model.json"
+    assert main(["identify", str(white_noise["train"]), "--model", "spencer", "--out", str(out)]) == 0
+    report = capsys.readouterr().out
+    assert "identified from 1 varying-input test" in report and "random" in report
+    export = json.loads(out.read_text())
+    assert export["input_lag_identified"] is True
+    fit = export["input_lag_fit"]
+    # within 20 % (the fit at 1 kHz of a 3 kHz truth shifts it by about half a sample, +0.3 ms, which
+    # lies outside the narrow 95 % interval of this noise level: the discretisation, not the noise)
+    assert fit["tau_s"] == pytest.approx(TRUE_LAG_S, rel=0.2)
+    assert fit["ci95_s"][0] < fit["tau_s"] < fit["ci95_s"][1]
+    assert fit["cost"] < 0.1 * fit["cost_without_lag"]
+    # the knots spread over the observed input range (no constant-input test gave levels)
+    assert export["model"]["levels"][0] == 0.0 and export["model"]["levels"][-1] == 2.0
+    predicted = white_noise["base"] / "predicted"
+    assert main(["predict", str(out), str(white_noise["held"]), "--out", str(predicted), "--json"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    doc = json.loads(lines[-1])
+    (row,) = doc["tests"]
+    assert row["kind"] == "random" and row["test"] == "wn-held"
+    assert row["nrmse_std"] < 0.05, row
+    assert row["peak_error"] < 0.2 and row["low_velocity_rmse_over_std"] < 0.05
+    frame = np.loadtxt(predicted / "wn-held.csv", delimiter=",", skiprows=1)
+    assert frame.shape[1] == 3 and len(frame) == 30000
+
+
+def test_a_record_without_a_run_in_is_named(tmp_path: Path) -> None:
+    from pzdrig.identify.dataset import load_manifest
+    from pzdrig.identify.errors import DataError
+    from pzdrig.identify.jobs import prepare_dataset
+
+    t, x, v, f, u = random_record(spencer_truth(), seed=3, duration_s=0.8)
+    data = load_manifest(write_random_manifest(tmp_path, {"short": (t, x, v, f, u)}))
+    with pytest.raises(DataError, match="record needs at least 1 s") as info:
+        prepare_dataset(data)
+    assert info.value.column == "time"

@@ -5,6 +5,7 @@ command list, read back from the Parquet export."""
 from __future__ import annotations
 
 import io
+import time
 
 import numpy as np
 import pyarrow.parquet as pq
@@ -99,3 +100,28 @@ def test_displacement_follows_the_streamed_setpoint(dynamic_run: dict) -> None:
                    for k in range(int(0.05 * RATE_HZ))]
         best = int(np.argmin(shifted))
         assert best / RATE_HZ <= 0.020 and shifted[best] < 0.05 * rms, (step["index"], best, shifted[best], rms)
+
+
+@pytest.mark.parametrize("how", ["abort", "estop"])
+def test_an_abort_or_estop_mid_stream_leaves_the_rig_held_at_0_v(api, how: str) -> None:
+    sim = api.service.sim
+    sequence = {"name": "stream stop", "damper_id": "pzd-sim", "sample_rate_hz": 1000.0, "steps": [{
+        "voltage_v": 0.0, "excitation": {"kind": "random", "rms_mm": 2.0, "band_high_hz": 5.0, "duration_s": 20.0},
+        "input": {"kind": "telegraph", "levels_v": [0.0, 120.0], "dwell_s": 0.1, "seed": 1}}]}
+    run = api.post("/runs", json={"sequence": sequence})
+    assert run.status_code == 202, run.text
+    run_id = run.json()["id"]
+    api.wait(lambda: api.service.rig.setpoint_progress().state == "PLAYING"
+             and abs(sim.truth()["amplifier_voltage_v"] - 120.0) < 1.0, 20, "streaming at 120 V")
+    if how == "abort":
+        assert api.post(f"/runs/{run_id}/abort", json={"reason": "abort mid-stream"}).status_code == 202
+    else:
+        assert api.post("/rig/estop", role="viewer", json={"reason": "e-stop mid-stream"}).status_code == 202
+    assert api.wait_state(run_id, TERMINAL, 10)["state"] == "aborted"
+    api.wait(lambda: abs(sim.truth()["amplifier_voltage_v"]) < 1.0 and sim.truth()["rig_state"] != 2, 2.0,
+             "0 V and the actuator no longer running")
+    played = api.service.rig.setpoint_progress().points_played
+    time.sleep(0.5)  # and it stays so: no late command, no point played after the stop
+    truth = sim.truth()
+    assert abs(truth["amplifier_voltage_v"]) < 1.0 and truth["rig_state"] != 2, truth
+    assert api.service.rig.setpoint_progress().points_played == played

@@ -217,3 +217,17 @@ def test_check_setpoints_takes_the_period_in_whole_microseconds():
     with pytest.raises(ValueError, match="not finite"):
         check_setpoints(limits, np.array([0.0, float("nan")]), 1e-3)
     assert (stream_timeout_for(1e-3), stream_timeout_for(10e-3), stream_timeout_for(100e-6)) == (0.25, 0.3, 0.25)
+
+
+def test_stop_setpoints_holds_without_a_fault(rig, sim):
+    period_s = 1e-3
+    rig.play_setpoints(triangle(10.0, period_s, 0.004, 0.5), period_s)
+    wait_until(lambda: rig.setpoint_progress().state == "PLAYING", 1.0, "PLAYING")
+    time.sleep(0.3)
+    rig.stop_setpoints()
+    assert not rig.setpoints.streamer.alive
+    wait_until(lambda: rig.setpoint_progress().state == "DONE", 0.5, "setpoint state DONE")
+    time.sleep(0.4)  # longer than the 0.25 s stream timeout: stopped, not timed out
+    assert rig.faults == [] and rig.status().state == "ENABLED_HOLD"
+    assert sim.truth()["mode"] == 0 and abs(sim.truth()["velocity_m_s"]) < 1e-3
+    assert 0 < rig.setpoint_progress().points_played < rig.setpoint_progress().points_total

@@ -33,7 +33,9 @@ from pzdrig.service.storage.run_store import mark_interrupted, run_dir
 
 log = logging.getLogger(__name__)
 
-NONFATAL_FAULT_CODES: frozenset[str] = frozenset()  # the rig trips on every fault it reports
+NONFATAL_FAULT_CODES: frozenset[str] = frozenset({"MONITOR_GAP"})
+"""Faults recorded with the run that do not fail it: one missing SAMPLE_MONITOR frame (that sample's
+monitor columns are NaN; ten in a row trip MONITOR_LOST, which fails it). The rig trips on every other."""
 POLL_PERIOD_S = 0.2
 
 

@@ -208,6 +208,19 @@ def test_a_rig_fault_while_recording_fails_the_run_and_leaves_the_rig_safe(bench
     assert bench.row(run_id)["state"] == "failed" and bench.row(run_id)["reason"] == run.reason
 
 
+
+def test_a_missing_monitor_frame_is_recorded_with_the_run_but_does_not_fail_it(bench: Bench) -> None:
+    engine, rig = bench.engine, bench.rig
+    run_id = bench.submit(sequence(steps=1))
+    rig.after_sine(1, 0.5, lambda: rig.inject_fault("MONITOR_GAP", "no SAMPLE_MONITOR frame for sample 1234"))
+    engine.run_next()
+    run = engine.get(run_id)
+    assert run.state is RunState.COMPLETED, run.reason
+    docs = bench.documents(run_id)
+    assert [f["code"] for f in docs["faults"]] == ["MONITOR_GAP"]
+    assert docs["faults"][0]["reason"] == "no SAMPLE_MONITOR frame for sample 1234"
+    assert docs["stop"]["exit_status"] == "completed"
+
 def test_requests_are_checked_against_the_request_table() -> None:
     assert check_request(RunState.RUNNING, RunRequest.PAUSE) is RunState.PAUSED
     assert check_request(RunState.PAUSED, RunRequest.RESUME) is RunState.RUNNING

@@ -3,13 +3,19 @@
 Modes: ``virtual`` (in-process SimulatedRig on a python-can virtual bus) and ``socketcand``
 (``pzdrig sim-rig`` as a subprocess; python-can's socketcand interface over 127.0.0.1 + the pty).
 
+``--monitor off`` (default) switches SAMPLE_MONITOR off after ``connect()`` (which turns it on): one
+frame per sample, the figure comparable with the README table (measured before the monitor existed).
+``--monitor on`` keeps it: 2 frames per sample (SAMPLE_MONITOR + SAMPLE, joined on the counter).
+
 Phase 1 (acquisition, ``--duration`` s): sine running, every frame decoded and checked by the
 interlocks and handed to a sample listener. Reported:
-- frames received, dropped (sample-counter gaps), duplicated;
-- reader-thread CPU s per 1000 frames (``time.pthread_getcpuclockid`` of the reader thread: python-can's
-  receive + decode + interlock checks + dispatch), and the decode + checks cost alone, measured by
-  replaying the frames captured in this run through the same code path (``thread_time``);
-  ``*_core_fraction_at_rate`` = that cost x rate (1.0 = one full core).
+- samples received (``frames_received``: SAMPLE frames), dropped (sample-counter gaps), duplicated;
+  SAMPLE_MONITOR frames received and monitor gaps;
+- reader-thread CPU s per 1000 CAN frames and per 1000 samples (equal with the monitor off;
+  ``time.pthread_getcpuclockid`` of the reader thread: python-can's receive + decode + interlock checks +
+  dispatch), and the decode + checks cost alone, measured by replaying the frames captured in this run
+  (SAMPLE, and SAMPLE_MONITOR when on) through the same code path (``thread_time``), per CAN frame and
+  per sample; ``*_core_fraction_at_rate`` = the cost per sample x rate (1.0 = one full core).
 Phase 2 (interlock latency, ``--trips`` times): a host-only stroke limit below the sine amplitude is set
 on the running stream; the first sample beyond it trips an ESTOP. Latency = ``time.monotonic()`` right
 after the bus accepted the ESTOP frame minus the sample's ``host_time_s`` (monotonic stamp taken when
@@ -48,14 +54,29 @@ class Capture:
         self.active = True
 
 
+SAMPLE_ID, MONITOR_ID = 0x180, 0x181
+
+
 class PayloadRecorder(can.Listener):
-    def __init__(self, limit: int) -> None:
-        self.payloads: list[bytes] = []
+    """SAMPLE (and SAMPLE_MONITOR) payloads in arrival order, up to ``limit`` samples; counts monitor frames."""
+
+    def __init__(self, limit: int, monitor: bool) -> None:
+        self.frames: list[tuple[int, bytes]] = []
+        self.samples = 0
+        self.monitor_frames = 0
         self.limit = limit
+        self.monitor = monitor
 
     def on_message_received(self, msg: can.Message) -> None:
-        if msg.arbitration_id == 0x180 and len(self.payloads) < self.limit:
-            self.payloads.append(bytes(msg.data))
+        if msg.arbitration_id == MONITOR_ID:
+            self.monitor_frames += 1
+            if self.monitor and self.samples < self.limit:
+                self.frames.append((MONITOR_ID, bytes(msg.data)))
+        elif msg.arbitration_id == SAMPLE_ID and self.samples < self.limit:
+            if self.monitor and not self.frames:
+                return  # start at a monitor frame: the replay joins every sample to its own
+            self.frames.append((SAMPLE_ID, bytes(msg.data)))
+            self.samples += 1
 
 
 class WireDelay(can.Listener):
@@ -86,10 +107,12 @@ def start_running(rig: Rig) -> None:
         raise RuntimeError(f"{exc}: state {rig.status().state}, faults {[f'{f.code}: {f.reason}' for f in rig.faults]}") from None
 
 
-def replay_cost_s(rig: Rig, payloads: list[bytes]) -> float:
-    """CPU s per frame of decode + interlock checks + Sample creation, on this run's real payloads."""
-    messages = [can.Message(arbitration_id=0x180, data=p, is_extended_id=False) for p in payloads]
-    handle = rig.actuator._handle_sample  # the exact per-frame path of the reader thread
+def replay_cost_s(rig: Rig, frames: list[tuple[int, bytes]]) -> float:
+    """CPU s of decode + interlock checks + Sample creation (+ the monitor join), on this run's real
+    payloads, in total."""
+    messages = [can.Message(arbitration_id=i, data=p, is_extended_id=False) for i, p in frames]
+    handlers = {SAMPLE_ID: rig.actuator._handle_sample,  # the exact per-frame paths of the reader thread
+                MONITOR_ID: rig.actuator._handle_monitor}
     rig.interlocks.set_limits(rig.limits.model_copy(update={"stroke_limit_m": 0.3, "force_limit_n": 32767.0,
                                                             "velocity_limit_m_s": 3.0}))
     listeners, rig._sample_listeners = rig._sample_listeners, []
@@ -97,43 +120,53 @@ def replay_cost_s(rig: Rig, payloads: list[bytes]) -> float:
     try:
         start = time.thread_time()
         for message in messages:
-            handle(message, 0.0)
-        return (time.thread_time() - start) / max(len(messages), 1)
+            handlers[message.arbitration_id](message, 0.0)
+        return time.thread_time() - start
     finally:
         rig.interlocks._trip = trip
         rig._sample_listeners = listeners
         rig.interlocks.set_limits(rig.limits)
 
 
-def run_mode(mode: str, config: RigConfig, duration_s: float, trips: int, rate_hz: float) -> dict:
+def run_mode(mode: str, config: RigConfig, duration_s: float, trips: int, rate_hz: float, monitor: bool) -> dict:
     rig = Rig.from_config(config)
-    rig.connect()
+    rig.connect()  # switches the monitor on
     try:
+        if not monitor:
+            rig.configure_sampling(rate_hz, monitor=False)
         capture = Capture()
 
         def count(sample) -> None:
             capture.count += 1
 
         rig.add_sample_listener(count)
-        recorder = PayloadRecorder(limit=int(rate_hz * 10))
+        recorder = PayloadRecorder(limit=int(rate_hz * 10), monitor=monitor)
         start_running(rig)
         time.sleep(0.3)
         rig.interlocks.frames_missing = rig.interlocks.frames_duplicated = 0
         faults_before = len(rig.interlocks.fault_history)
+        monitor_gaps0 = rig.actuator.monitor_gaps
         rig.add_frame_listener(recorder)
         counted0, cpu0, proc0, wall0 = capture.count, rig.reader_cpu_time_s, time.process_time(), time.monotonic()
         counter0 = rig.last_sample.counter if rig.last_sample else 0
         time.sleep(duration_s)
         counted1, cpu1, proc1, wall1 = capture.count, rig.reader_cpu_time_s, time.process_time(), time.monotonic()
         counter1 = rig.last_sample.counter if rig.last_sample else 0
+        monitor_gaps1 = rig.actuator.monitor_gaps
         rig.remove_frame_listener(recorder)
         received = counted1 - counted0
+        frames_per_sample = 2 if monitor else 1
         missing, duplicated = rig.interlocks.frames_missing, rig.interlocks.frames_duplicated
         acquisition_faults = [f"{f.code}: {f.reason}" for f in rig.interlocks.fault_history[faults_before:]]
-        reader_per_frame = (cpu1 - cpu0) / max(received, 1)
-        per_frame = replay_cost_s(rig, recorder.payloads)
+        reader_per_sample = (cpu1 - cpu0) / max(received, 1)
+        replayed_samples = recorder.samples
+        replayed_frames = len(recorder.frames)
+        replay_s = replay_cost_s(rig, recorder.frames)
+        per_sample = replay_s / max(replayed_samples, 1)
         result = {
             "mode": mode,
+            "monitor": "on" if monitor else "off",
+            "can_frames_per_sample": frames_per_sample,
             "sample_rate_hz": rate_hz,
             "duration_s": round(wall1 - wall0, 3),
             "frames_received": received,
@@ -141,11 +174,16 @@ def run_mode(mode: str, config: RigConfig, duration_s: float, trips: int, rate_h
             "frames_dropped": missing,
             "frames_duplicated": duplicated,
             "counter_span_mod_65536": (counter1 - counter0) % 65536,
-            "reader_cpu_s_per_1000_frames": round(reader_per_frame * 1000, 5),
-            "reader_core_fraction_at_rate": round(reader_per_frame * rate_hz, 4),
-            "decode_checks_cpu_s_per_1000_frames": round(per_frame * 1000, 5),
-            "decode_checks_core_fraction_at_rate": round(per_frame * rate_hz, 4),
-            "replayed_frames": len(recorder.payloads),
+            "monitor_frames_received": recorder.monitor_frames,
+            "monitor_gaps": monitor_gaps1 - monitor_gaps0,
+            "reader_cpu_s_per_1000_frames": round(reader_per_sample / frames_per_sample * 1000, 5),
+            "reader_cpu_s_per_1000_samples": round(reader_per_sample * 1000, 5),
+            "reader_core_fraction_at_rate": round(reader_per_sample * rate_hz, 4),
+            "decode_checks_cpu_s_per_1000_frames": round(replay_s / max(replayed_frames, 1) * 1000, 5),
+            "decode_checks_cpu_s_per_1000_samples": round(per_sample * 1000, 5),
+            "decode_checks_core_fraction_at_rate": round(per_sample * rate_hz, 4),
+            "replayed_frames": replayed_frames,
+            "replayed_samples": replayed_samples,
             "process_cpu_fraction": round((proc1 - proc0) / (wall1 - wall0), 3),
             "heartbeat_max_interval_s": round(rig.heartbeat_max_interval_s, 4),
             "acquisition_faults": acquisition_faults,
@@ -205,7 +243,7 @@ def virtual_mode(args) -> dict:
     sim = SimulatedRig(seed=1).start()
     try:
         return run_mode("virtual", sim.rig_config(sample_rate_hz=args.rate, limits=RigLimits()),
-                        args.duration, args.trips, args.rate)
+                        args.duration, args.trips, args.rate, args.monitor == "on")
     finally:
         sim.stop()
 
@@ -218,7 +256,7 @@ def socketcand_mode(args) -> dict:
         config = RigConfig(can=CanConfig(interface="socketcand", channel=cand["channel"],
                                          extra={"host": cand["host"], "port": cand["port"], "tcp_tune": True}),
                            amplifier_url=info["amplifier_pty"], sample_rate_hz=args.rate, limits=RigLimits())
-        return run_mode("socketcand", config, args.duration, args.trips, args.rate)
+        return run_mode("socketcand", config, args.duration, args.trips, args.rate, args.monitor == "on")
     finally:
         sim.stop()
 
@@ -229,17 +267,23 @@ def main() -> int:
     parser.add_argument("--rate", type=float, default=5000.0, help="sample rate, Hz (default 5000)")
     parser.add_argument("--trips", type=int, default=40, help="interlock trips for the latency figure (default 40)")
     parser.add_argument("--modes", default="virtual,socketcand", help="comma-separated: virtual,socketcand")
+    parser.add_argument("--monitor", choices=("on", "off"), default="off",
+                        help="SAMPLE_MONITOR frames: off (default; 1 frame per sample, comparable with the README "
+                             "table) or on (2 frames per sample, as connect() sets it)")
     args = parser.parse_args()
     results = []
     for mode in args.modes.split(","):
         result = {"virtual": virtual_mode, "socketcand": socketcand_mode}[mode](args)
         results.append(result)
-        print(f"[{mode}] {result['frames_received']} frames in {result['duration_s']} s "
+        print(f"[{mode}] monitor {result['monitor']}: {result['frames_received']} samples in {result['duration_s']} s "
               f"(expected ~{result['frames_expected_at_rate']}), dropped {result['frames_dropped']}, "
-              f"duplicated {result['frames_duplicated']}")
-        print(f"[{mode}] reader thread {result['reader_cpu_s_per_1000_frames']} CPU s / 1000 frames "
+              f"duplicated {result['frames_duplicated']}; {result['monitor_frames_received']} SAMPLE_MONITOR "
+              f"frames, {result['monitor_gaps']} monitor gaps")
+        print(f"[{mode}] reader thread {result['reader_cpu_s_per_1000_frames']} CPU s / 1000 frames, "
+              f"{result['reader_cpu_s_per_1000_samples']} / 1000 samples "
               f"({result['reader_core_fraction_at_rate'] * 100:.1f} % of a core at {args.rate:g} Hz); decode+checks "
-              f"{result['decode_checks_cpu_s_per_1000_frames']} CPU s / 1000 frames "
+              f"{result['decode_checks_cpu_s_per_1000_frames']} CPU s / 1000 frames, "
+              f"{result['decode_checks_cpu_s_per_1000_samples']} / 1000 samples "
               f"({result['decode_checks_core_fraction_at_rate'] * 100:.2f} % of a core)")
         print(f"[{mode}] interlock latency (sample arrival -> ESTOP sent) median "
               f"{result['interlock_latency_median_ms']} ms, p99 {result['interlock_latency_p99_ms']} ms over "
@@ -251,6 +295,8 @@ def main() -> int:
         "benchmark": "acquisition",
         "machine_cpus": os.cpu_count(),
         "load_average_1min": round(os.getloadavg()[0], 2),
+        "monitor": args.monitor,
+        "can_frames_per_sample": 2 if args.monitor == "on" else 1,
         "results": results,
         "goals_met": {
             r["mode"]: {

@@ -68,17 +68,17 @@ def _identify(args: argparse.Namespace) -> int:
             (args.plots / name).write_bytes(png)
     print(result.report_text)
     if args.cv:
-        from pzdrig.identify.validation import cross_validate, format_group
+        from pzdrig.identify.validation import cross_validate, format_group, heldout_score
 
         folds = cross_validate(result.model_name, result.tests, args.cv, seed=args.seed)
         print(f"[[Cross-validation]] {result.model_name}, leave one {args.cv} out (one-cycle RMSE/max|F| of held-out)")
         for fold in folds:
-            print(f"    {args.cv} {format_group(fold.held_out)} held out: {fold.mean['one_cycle_rmse_over_max']:.4f} "
+            print(f"    {args.cv} {format_group(fold.held_out)} held out: {heldout_score(fold.mean):.4f} "
                   f"({len(fold.per_test)} tests)")
         if not folds:
             print(f"    no valid fold: the data need at least two {args.cv} groups, each leaving every level trained")
         else:
-            mean = sum(f.mean["one_cycle_rmse_over_max"] for f in folds) / len(folds)
+            mean = sum(heldout_score(f.mean) for f in folds) / len(folds)
             print(f"    mean over {len(folds)} folds: {mean:.4f}")
     exp = result.controller_export
     print(f"wrote {args.out}: c_min={exp['c_min_n_s_per_m']:.1f} N*s/m at u={exp['u_at_c_min']:g}, "

@@ -16,7 +16,14 @@ from pzdrig.identify.prepare_records import prepare_record
 from pzdrig.identify.preprocess import PreparedTest, input_span
 from pzdrig.identify.report import fit_report
 from pzdrig.identify.summary import level_summaries
-from pzdrig.identify.validation import compare_models, default_holdout, evaluate, predict, split
+from pzdrig.identify.validation import (
+    compare_models,
+    default_holdout,
+    evaluate,
+    heldout_score,
+    predict,
+    split,
+)
 
 MODEL_CHOICES = (*MODEL_NAMES, "auto")
 
@@ -124,11 +131,11 @@ def run_identification(sources: list[str | Path], model: str, data_dir: Path | N
     text = fit_report(result, dataset.input_name, dataset.input_unit, per_test,
                       heldout["per_test"] if heldout else None, extra=warnings)
     if comparison:
-        text += "\n[[Model comparison]] (ranked by held-out one-cycle RMSE/max|F|)\n"
+        text += "\n[[Model comparison]] (ranked by held-out one-cycle RMSE/max|F| of sines, else RMSE/std(F))\n"
         for c in comparison:
-            held_txt = f"{c['heldout']['one_cycle_rmse_over_max']:.4f}" if c["heldout"] else "-"
+            held_txt = f"{heldout_score(c['heldout']):.4f}" if c["heldout"] else "-"
             text += (f"    {c['model']:<9} params={c['n_params']:<3} AIC={c['aic']:.1f} BIC={c['bic']:.1f} "
-                     f"train={c['train']['one_cycle_rmse_over_max']:.4f} held-out={held_txt}\n")
+                     f"train={heldout_score(c['train']):.4f} held-out={held_txt}\n")
     report(1.0, "done")
     return IdentificationResult(chosen, result, per_test, mean, heldout, comparison,
                                 level_summaries([t for t in tests if t.kind == "sine" and not t.input_varies]),

@@ -96,9 +96,7 @@ def kind_from_documents(provenance: dict) -> str | None:
         return "steps"
     if inp in RANDOM_INPUTS or motion in RANDOM_MOTIONS:
         return "random"
-    if motion in ("sine", "triangle") and inp in (None, "constant"):
-        return "sine"
-    return None
+    return None  # a periodic motion at a constant (or switched, ``voltage_switch``) input: the data say which
 
 
 def detect_kind(time_s: np.ndarray, displacement_m: np.ndarray, input_u: np.ndarray, frequency_hz: float,

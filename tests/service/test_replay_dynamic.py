@@ -21,12 +21,15 @@ from tests.service.conftest import TERMINAL
 
 RATE_HZ = 1000.0
 WINDOW_SHIFT_S = 0.05  # the replayed window opens at the logged command frame; the live one just before it was sent
+SWITCH_LEAD_MAX_S = 0.05  # a voltage_switch's amplifier reply time (serial round trip), loaded host
 REPLAYED = ["stack_voltage_v", "stack_current_a", "displacement_setpoint_m", "voltage_command_v"]
 SEQUENCE = {"name": "replay dynamic", "damper_id": "pzd-sim", "sample_rate_hz": RATE_HZ, "monitor": True, "steps": [
     {"voltage_v": 0.0, "warmup_s": 0.2,
      "excitation": {"kind": "random", "rms_mm": 2.0, "band_high_hz": 5.0, "duration_s": 2.0, "seed": 3},
      "input": {"kind": "telegraph", "levels_v": [0.0, 120.0], "dwell_s": 0.1, "seed": 1}},
     {"voltage_v": 60.0, "warmup_cycles": 0, "cycles": 1,
+     "excitation": {"kind": "sine", "frequency_hz": 2.0, "amplitude_mm": 5.0}},
+    {"voltage_v": 30.0, "warmup_cycles": 0, "cycles": 2, "voltage_switch": {"voltage_v": 90.0, "half_period_s": 0.2},
      "excitation": {"kind": "sine", "frequency_hz": 2.0, "amplitude_mm": 5.0}}]}
 
 
@@ -60,17 +63,29 @@ def test_replay_fills_the_monitor_columns_and_the_command_in_force(sim_api, dyna
     assert replay["state"] == "completed", replay
     replayed = read_run_samples(Path(sim_api.service.settings.runs_dir) / replay["id"]).to_pandas()
     both = merged(original, replayed)
-    for step in (0, 1):
+    for step in (0, 1, 2):
         own = original[original["step"] == step]
         common = both[both["step"] == step]
         # measured 2-3 samples apart (the live window opens just before the first command frame is logged)
         assert len(common) >= len(own) - WINDOW_SHIFT_S * RATE_HZ, (step, len(common), len(own))
     for column in REPLAYED:  # sample for sample, NaN where live had NaN
-        np.testing.assert_array_equal(both[column + "_replay"].to_numpy(), both[column].to_numpy(), err_msg=column)
+        exact = both[both["step"] < 2] if column == "voltage_command_v" else both
+        np.testing.assert_array_equal(exact[column + "_replay"].to_numpy(), exact[column].to_numpy(), err_msg=column)
     np.testing.assert_array_equal(both["displacement_m_replay"].to_numpy(), both["displacement_m"].to_numpy())
     # several command switches fall in the compared samples (so the column's changes were placed exactly)
     switches = np.count_nonzero(np.diff(both[both["step"] == 0]["voltage_command_v"].to_numpy()))
     assert switches >= 5, switches
+    # a voltage_switch step lists the sample before each switch was sent: the replay switches at the next
+    # sample, never after the live column, and ahead of it by the amplifier's reply time only
+    switching = both[both["step"] == 2]
+    live, replayed_v = switching["voltage_command_v"].to_numpy(), switching["voltage_command_v_replay"].to_numpy()
+    assert np.count_nonzero(np.diff(live)) >= 3 and np.count_nonzero(np.diff(replayed_v)) == np.count_nonzero(np.diff(live))
+    # (measured on the simulator: equal, its amplifier replies within a sample period)
+    ahead = np.flatnonzero(live != replayed_v)
+    switch_at = np.append(np.flatnonzero(np.diff(live)) + 1, len(live))
+    lead = switch_at[np.searchsorted(switch_at, ahead, side="right")] - ahead
+    assert np.all(lead >= 1) and np.all(lead <= SWITCH_LEAD_MAX_S * RATE_HZ), (ahead, lead)
+    assert np.array_equal(replayed_v[ahead], live[np.minimum(ahead + lead, len(live) - 1)])
     docs = sim_api.get(f"/runs/{replay['id']}/documents").json()
     assert docs["steps"][0]["voltage_commands"] == dynamic_run["docs"]["steps"][0]["voltage_commands"]
 
@@ -111,3 +126,19 @@ def test_a_monitor_frame_missing_from_the_log_gives_nan_for_its_sample(dynamic_r
         assert both.loc[cut, column].notna().all() and both.loc[cut, column + "_replay"].isna().all(), column
         np.testing.assert_array_equal(both.loc[~cut, column + "_replay"].to_numpy(), both.loc[~cut, column].to_numpy())
     np.testing.assert_array_equal(both["voltage_command_v_replay"].to_numpy(), both["voltage_command_v"].to_numpy())
+
+
+def test_sample_clock_unwraps_as_the_capture_and_commands_take_effect_at_their_sample() -> None:
+    from pzdrig.service.replay_inputs import CommandsInForce, SampleClock
+    from pzdrig.service.sequences import SequenceStep
+
+    clock = SampleClock(1000.0)
+    assert [clock.time_s(c) for c in (65534, 65535, 0, 0, 3)] == [65.534, 65.535, 65.536, 65.536, 65.539]
+    step = SequenceStep.model_validate(SEQUENCE["steps"][0])
+    doc = {"voltage_commands": [{"time_s": 0.1, "voltage_v": 0.0}, {"time_s": 0.5, "voltage_v": 120.0},
+                                {"time_s": None, "voltage_v": 30.0}, {"time_s": 0.9, "voltage_v": 0.0}]}
+    commands = CommandsInForce.for_step(step, doc)
+    assert [commands.at(t) for t in (0.0, 0.499, 0.5, 0.899, 0.9, 5.0)] == [0.0, 0.0, 120.0, 120.0, 0.0, 0.0]
+    switching = CommandsInForce.for_step(SequenceStep.model_validate(SEQUENCE["steps"][2]), doc)
+    assert [switching.at(t) for t in (0.5, 0.501)] == [0.0, 120.0]  # listed at the sample before the switch
+    assert CommandsInForce.for_step(SequenceStep.model_validate(SEQUENCE["steps"][1]), None).at(1.0) == 60.0

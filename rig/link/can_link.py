@@ -19,6 +19,7 @@
 from __future__ import annotations
 
 import contextlib
+import copy
 import logging
 import threading
 import time
@@ -214,10 +215,10 @@ class CanLink:
     def send_logged(self, frame: can.Message, timeout: float | None = 0.1) -> float:
         """``send`` and then give the frame to the frame listeners; returns the send time."""
         sent = self.send(frame, timeout)
-        if self._listeners:  # log our own traffic too, as a bus analyser would see it
-            if not frame.timestamp:
-                frame.timestamp = time.time()  # python-can's receive timestamps are time.time() too
-            self._enqueue_frame(frame)
+        if self._listeners:  # log our own traffic too, as a bus analyser would see it: each send at its time
+            logged = copy.copy(frame)  # pre-built frames are sent again: never reuse an earlier send's stamp
+            logged.timestamp = time.time()  # python-can's receive timestamps are time.time() too
+            self._enqueue_frame(logged)
         return sent
 
     def recv(self, timeout: float | None = None) -> can.Message | None:

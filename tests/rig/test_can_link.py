@@ -153,6 +153,27 @@ def test_frames_go_to_subscriber_and_listeners(channel, peer):
     assert sorted(m.arbitration_id for m in logged) == [0x101, 0x200]  # received and sent traffic
 
 
+
+def test_a_prebuilt_frame_sent_twice_is_logged_twice_each_at_its_own_send_time(channel, peer):
+    """The driver sends pre-built frames (HOLD, STREAM, ...) again and again: each send is logged with
+    the time of that send, never the first one's (a replay orders commands by these stamps)."""
+    link = CanLink({"interface": "virtual", "channel": channel})
+    buffered = can.BufferedReader()
+    link.add_frame_listener(buffered)
+    link.open()
+    frame = link.encode("HYDRAULICS_CMD", {"hydraulics_enable": 0, "hydraulics_key": 0})
+    try:
+        before = time.time()
+        link.send_logged(frame)
+        time.sleep(0.05)
+        middle = time.time()
+        link.send_logged(frame)
+        logged = [buffered.get_message(1.0), buffered.get_message(1.0)]
+    finally:
+        link.close()
+    assert all(m is not None and m.arbitration_id == 0x101 for m in logged)
+    assert before <= logged[0].timestamp <= middle <= logged[1].timestamp
+
 def test_exception_in_subscriber_kills_reader_and_is_reported(channel, peer):
     faults = FaultRecorder()
     link = CanLink({"interface": "virtual", "channel": channel}, on_fault=faults)

@@ -5,8 +5,8 @@ identify's loader, the hold-out split, manifests for the CLI, and the step rise 
   streamed steps carry ``frequency_hz: 0`` (the service writes 0 for a streamed motion; identify's run
   reader refuses a frequency <= 0) is read from a copy (segments hard-linked) whose run.json leaves those
   zeros out; the returned note says so.
-- ``write_manifest(directory, records)``: CSV (time s, displacement mm, velocity mm/s, force N, input V)
-  + manifest with an input column, for ``pzdrig identify`` / ``pzdrig predict``.
+- ``run_copy(run_dir, dest, keep_steps)``: a run directory with only some steps (the hold-out split for
+  ``pzdrig identify`` / ``pzdrig predict``), the same run.json fix.
 - ``step_rows(record, predicted)``: t63/t90 of the measured and the model force after each command
   step of a triangle record (``identify.step_times.force_step_times``).
 """
@@ -19,7 +19,9 @@ import shutil
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
+import pyarrow as pa
+import pyarrow.compute as pc
+import pyarrow.parquet as pq
 from pzdrig.identify.dataset import TestRecord, load_run
 from pzdrig.identify.errors import DataError
 from pzdrig.identify.step_times import force_step_times
@@ -30,6 +32,31 @@ load cell's noise; 5 samples = 2.5 ms at 2 kHz, symmetric, so no lag."""
 STROKE_FRACTION = 0.4
 """A step's response is scored up to this fraction of the time to the next command (the commands lie in
 the middle of the constant-velocity phases, so the reversal is at about 0.5)."""
+MIN_WINDOW_S = 0.1
+"""A step is scored only with this long a constant-velocity stretch after it (t90 is about 45 ms)."""
+
+
+def run_copy(run_dir: Path, dest: Path, keep_steps: set[int] | None = None) -> Path:
+    """A copy of a run directory with run.json's streamed-step ``frequency_hz: 0`` left out and, with
+    ``keep_steps``, only those steps (documents and samples); segments hard-linked when all are kept."""
+    shutil.rmtree(dest, ignore_errors=True)
+    (dest / "samples").mkdir(parents=True)
+    doc = json.loads((run_dir / "run.json").read_text())
+    steps = [s for s in doc.get("steps", []) if keep_steps is None or s.get("index") in keep_steps]
+    for step in steps:
+        if step.get("frequency_hz") == 0:
+            del step["frequency_hz"]
+    doc["steps"] = steps
+    (dest / "run.json").write_text(json.dumps(doc))
+    for seg in sorted((run_dir / "samples").glob("segment-*.parquet")):
+        if keep_steps is None:
+            os.link(seg, dest / "samples" / seg.name)
+            continue
+        table = pq.read_table(seg)
+        table = table.filter(pc.is_in(table["step"], pa.array(sorted(keep_steps), table["step"].type)))
+        if table.num_rows:
+            pq.write_table(table, dest / "samples" / seg.name)
+    return dest
 
 
 def load_template_run(run_dir: Path, work_dir: Path) -> tuple[list[TestRecord], str]:
@@ -41,16 +68,11 @@ def load_template_run(run_dir: Path, work_dir: Path) -> tuple[list[TestRecord], 
             raise
         note = (f"identify's run reader refused the run ({exc}); read from a copy whose run.json leaves out "
                 f"the streamed steps' frequency_hz = 0")
-    copy = work_dir / run_dir.name
-    shutil.rmtree(copy, ignore_errors=True)
-    shutil.copytree(run_dir, copy, copy_function=os.link)
-    doc = json.loads((run_dir / "run.json").read_text())
-    for step in doc.get("steps", []):
-        if step.get("frequency_hz") == 0:
-            del step["frequency_hz"]
-    (copy / "run.json").unlink()
-    (copy / "run.json").write_text(json.dumps(doc))
-    return load_run(copy, input_source="commanded").tests, note
+    return load_run(run_copy(run_dir, work_dir / run_dir.name), input_source="commanded").tests, note
+
+
+def step_of(record: TestRecord) -> int:
+    return int(record.provenance["step"])
 
 
 def motion(record: TestRecord) -> dict:
@@ -64,22 +86,6 @@ def split_holdout(records: list[TestRecord], holdout_seed: int) -> tuple[list[Te
         raise RuntimeError(f"expected one random record with seed {holdout_seed}, found {len(held)} "
                            f"({[motion(r) for r in records]})")
     return [r for r in records if r is not held[0]], held[0]
-
-
-def write_manifest(directory: Path, records: list[TestRecord]) -> Path:
-    directory.mkdir(parents=True, exist_ok=True)
-    lines = ['name = "dynamic-identification"', "", "[input]", 'name = "voltage"', 'unit = "V"', "", "[format]",
-             'kind = "csv"', 'columns = ["time", "displacement", "velocity", "force", "input"]',
-             'units = { time = "s", displacement = "mm", velocity = "mm/s", force = "N", input = "V" }', ""]
-    for r in records:
-        name = r.name.replace("/", "-")
-        pd.DataFrame({"time": r.time_s, "displacement": r.displacement_m * 1e3, "velocity": r.velocity_m_s * 1e3,
-                      "force": r.force_n, "input": r.input_u}).to_csv(directory / f"{name}.csv", index=False,
-                                                                       float_format="%.9g")
-        lines += ["[[tests]]", f'file = "{name}.csv"', ""]
-    manifest = directory / "manifest.toml"
-    manifest.write_text("\n".join(lines))
-    return manifest
 
 
 def _smooth(f: np.ndarray) -> np.ndarray:
@@ -102,6 +108,13 @@ def step_rows(record: TestRecord, predicted: np.ndarray) -> list[dict]:
         t_step = float(t[k - 1])
         gap = (t[ks[i + 1]] - t_step) if i + 1 < len(ks) else (t_step - t[ks[i - 1]] if i else t[-1] - t_step)
         end = min(t_step + STROKE_FRACTION * gap, float(t[-1]))
+        v_s = np.convolve(record.velocity_m_s, np.ones(21) / 21, mode="same")
+        v0 = float(np.median(v_s[(t >= t_step) & (t < t_step + 0.01)]))
+        slow = np.flatnonzero((t > t_step) & (np.abs(v_s) < 0.8 * abs(v0)))
+        if len(slow):
+            end = min(end, float(t[slow[0]]))
+        if end - t_step < MIN_WINDOW_S:
+            continue
         try:
             a = force_step_times(t, meas, t_step, end)
             b = force_step_times(t, pred, t_step, end)

@@ -35,7 +35,7 @@ sys.path.insert(0, str(ROOT / "bench"))
 sys.path.insert(0, str(ROOT / "tests" / "identify"))
 
 import numpy as np  # noqa: E402
-from dynamic_records import load_template_run, motion, split_holdout, step_rows, write_manifest  # noqa: E402
+from dynamic_records import load_template_run, motion, run_copy, split_holdout, step_of, step_rows  # noqa: E402
 from dynamic_service import run_template, sim_service  # noqa: E402
 from pzdrig.control.closed_loop_check import closed_loop_check  # noqa: E402
 from pzdrig.identify.export_pzd import export_document, validity_from_records  # noqa: E402
@@ -43,7 +43,7 @@ from pzdrig.identify.model_pzd import fit_pzd, nrmse  # noqa: E402
 
 PZDRIG = [sys.executable, "-m", "pzdrig.cli"]
 QUICK_FIELDS = {"damper_id": "pzd-sim", "level_voltages_v": [0.0, 150.0], "sine_frequency_hz": 2.0,
-                "sine_amplitude_mm": 5.0, "sine_warmup_cycles": 0, "sine_cycles": 2, "velocities_mm_s": [20.0, 100.0],
+                "sine_amplitude_mm": 5.0, "sine_warmup_cycles": 0, "sine_cycles": 3, "velocities_mm_s": [20.0, 100.0],
                 "amplitude_mm": 10.0, "triangle_cycles": 1, "random_duration_s": 6.0, "random_warmup_s": 0.5,
                 "random_rms_mm": 3.0}
 FULL_FIELDS = {"damper_id": "pzd-sim"}
@@ -61,11 +61,18 @@ def cli(*args: str) -> tuple[str, float]:
     return proc.stdout, time.perf_counter() - t0
 
 
-def cli_fit_and_predict(model: str, train: Path, held: Path, work: Path) -> dict:
+def cli_models() -> list[str]:
+    """The ``--model`` choices of ``pzdrig identify`` (from its --help)."""
+    text, _ = cli("identify", "--help")
+    start = text.index("--model {") + len("--model {")
+    return text[start:text.index("}", start)].split(",")
+
+
+def cli_fit_and_predict(model: str, train: Path, held: Path, work: Path, *extra: str) -> dict:
     work.mkdir(parents=True, exist_ok=True)
     out = work / f"{model}.json"
-    _, fit_wall = cli("identify", str(train), "--model", model, "--out", str(out))
-    stdout, _ = cli("predict", str(out), str(held), "--out", str(work / f"pred-{model}"), "--json")
+    _, fit_wall = cli("identify", str(train), "--model", model, "--out", str(out), *extra)
+    stdout, _ = cli("predict", str(out), str(held), "--out", str(work / f"pred-{model}"), "--json", *extra)
     (row,) = json.loads(stdout.strip().splitlines()[-1])["tests"]
     export = json.loads(out.read_text())
     return {"cli_wall_s": fit_wall, "heldout_nrmse": row.get("nrmse_std"), "heldout_kind": row.get("kind"),
@@ -75,8 +82,14 @@ def cli_fit_and_predict(model: str, train: Path, held: Path, work: Path) -> dict
 def part_service(args: argparse.Namespace, data_dir: Path, work: Path) -> dict:
     fields = QUICK_FIELDS if args.quick else FULL_FIELDS
     print(f"== service: pzdrig serve --sim, template dynamic-identification {json.dumps(fields)}", flush=True)
-    with sim_service(data_dir) as api:
-        run = run_template(api, "dynamic-identification", fields, timeout_s=1800)
+    if args.run_dir:  # a completed run of the template, reused (no service started)
+        run_dir = args.run_dir.resolve()
+        start = json.loads((run_dir / "run.json").read_text())["start"]
+        run = {"sequence": start["sequence"], "run_id": run_dir.name, "run_dir": run_dir, "wall_s": float("nan")}
+        print(f"  reusing {run_dir}")
+    else:
+        with sim_service(data_dir) as api:
+            run = run_template(api, "dynamic-identification", fields, timeout_s=1800)
     holdout_seed = int(run["sequence"]["steps"][-1]["excitation"]["seed"])
     records, note = load_template_run(run["run_dir"], work)
     if note:
@@ -114,12 +127,15 @@ def part_service(args: argparse.Namespace, data_dir: Path, work: Path) -> dict:
         print(f"  closed loop {row['scenario']}: Wk {row['model_acc_k_wk_rms_m_s2']:.3f} vs sim PZD "
               f"{row['sim_pzd_acc_k_wk_rms_m_s2']:.3f} m/s^2 (gap {row['gap_wk_db']:+.2f} dB), exposure "
               f"{row['model_exposure_h']:.3f} vs {row['sim_pzd_exposure_h']:.3f} h (x{row['exposure_ratio']:.2f})")
-    train_manifest = write_manifest(work / "run-train", train)
-    held_manifest = write_manifest(work / "run-held", [held])
+    train_dir = run_copy(run["run_dir"], work / "run-train", {step_of(r) for r in train})
+    held_dir = run_copy(run["run_dir"], work / "run-held", {step_of(held)})
     others = {}
-    for name in ("spencer", "tanh"):
+    names = ["spencer", "tanh"] + (["pzd"] if "pzd" in cli_models() else [])
+    if "pzd" not in names:
+        print("  pzdrig identify --model pzd: not a choice of the CLI yet; fitted above with model_pzd.fit_pzd")
+    for name in names:
         try:
-            others[name] = cli_fit_and_predict(name, train_manifest, held_manifest, work)
+            others[name] = cli_fit_and_predict(name, train_dir, held_dir, work, "--input", "commanded")
             print(f"  pzdrig identify --model {name}: {others[name]['cli_wall_s']:.1f} s wall (CLI), held-out "
                   f"RMSE/std(F) {others[name]['heldout_nrmse']:.4f}, input lag {others[name]['input_lag_s']}", flush=True)
         except RuntimeError as exc:
@@ -196,7 +212,9 @@ def verdicts(res: dict) -> list[tuple[str, str, object, bool | None]]:
                      s["fit_time_s"] <= g["fit_s"]))
     w = res.get("white_noise") or {}
     if w and "lag_s" in w:
-        rows.append(("white noise: lag in its 95 % interval", "true 10 ms", w["lag_s"], w["lag_in_ci"]))
+        rel = abs(w["lag_s"] / w["true_lag_s"] - 1)
+        rows.append(("white noise: lag |error| / true lag (10 ms)", "(no goal given)", rel, None))
+        rows.append(("white noise: true lag inside the 95 % interval", "inside", w["lag_in_ci"], w["lag_in_ci"]))
         rows.append(("white noise: held-out RMSE/std(F)", "(no goal given)", w["heldout_nrmse"], None))
     u = (res.get("regression") or {}).get("utfsm") or {}
     if "spencer_fit_time_s" in u:
@@ -212,6 +230,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="a shrunk template (smoke run, about a minute of motion)")
     ap.add_argument("--data-dir", type=Path, default=None, help="service data dir (default: a temp dir)")
     ap.add_argument("--keep", action="store_true", help="keep the temp dirs (run, manifests, exports)")
+    ap.add_argument("--run-dir", type=Path, default=None,
+                    help="score a completed dynamic-identification run directory instead of starting the service")
     ap.add_argument("--skip", default="", help="comma list of parts to skip: service,white-noise,regression")
     args = ap.parse_args(argv)
     skip = set(filter(None, args.skip.split(",")))

@@ -23,7 +23,8 @@ from pzdrig.identify.fit_start import (
     set_substep_reference,
 )
 from pzdrig.identify.input_lag import input_dynamics_from_fit
-from pzdrig.identify.models import DamperModel, Scales
+from pzdrig.identify.kernel_layout import MAX_KNOTS
+from pzdrig.identify.models import DamperModel, Scales, default_dependence
 from pzdrig.identify.preprocess import PreparedTest
 from pzdrig.identify.problem import Problem, dvalue_dunit, from_unit
 from pzdrig.identify.windows import record_windows
@@ -36,6 +37,7 @@ if TYPE_CHECKING:
     from pzdrig.identify.input_lag import InputLagFit
 
 CORRELATION_WARN = 0.95
+RANGE_MARGIN = 0.02  # inputs beyond the levels by more than this fraction of their span: clamped dependence
 Z95 = 1.959963984540054
 
 
@@ -88,6 +90,20 @@ def data_scales(tests: list[PreparedTest]) -> Scales:
     return Scales(force_n=max(float(np.max(np.abs(t.force_n))) for t in tests),
                   velocity_m_s=max(float(np.max(np.abs(t.velocity_m_s))) for t in tests),
                   displacement_m=max(float(np.max(np.abs(t.displacement_m))) for t in tests))
+
+
+def clamped_dependence(model_name: str, levels: list[float], tests: list[PreparedTest]) -> dict[str, str] | None:
+    """The default input dependence, made piecewise (clamped outside the levels) where a record's input
+    leaves the levels' range: a linear or quadratic law extrapolates there and can turn a damping
+    negative (e.g. constant sines at 0 and 150 V, a random input down to -20 V); piecewise over 2 knots
+    is the same line between them. None (the model's default) when every input stays within the levels."""
+    lo = min(float(np.min(t.input_u)) for t in tests)
+    hi = max(float(np.max(t.input_u)) for t in tests)
+    margin = RANGE_MARGIN * (levels[-1] - levels[0])  # sensor noise on a constant input is no excursion
+    if levels[0] - margin <= lo and hi <= levels[-1] + margin:
+        return None
+    dep = default_dependence(model_name, len(levels))
+    return {k: ("piecewise" if v in ("linear", "quadratic") and len(levels) <= MAX_KNOTS else v) for k, v in dep.items()}
 
 
 def _free_inputs(tests: list[PreparedTest], input_lag_s: float | None) -> tuple[str, ...]:
@@ -157,6 +173,8 @@ def _fit(model_name: str, tests: list[PreparedTest], seed: int, dependence: dict
     levels, per_level = _start(model_name, tests, scales, fixed, lag, seed, de_popsize, de_maxiter,
                                points_per_cycle, report)
     report(0.6, f"{model_name}: global fit over {len(tests)} records, {len(levels)} levels")
+    if dependence is None:
+        dependence = clamped_dependence(model_name, levels, tests)
     model = DamperModel.create(model_name, scales, levels, dependence=dependence, fixed=fixed, input_lag_s=lag)
     windows = record_windows(tests, points_per_cycle=points_per_cycle)
     problem = Problem(model, windows)

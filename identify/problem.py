@@ -147,9 +147,14 @@ class Problem:
         return np.clip(np.array([to_unit(p, value(p)) for p in self.free]), 0.0, 1.0)
 
     def simulate_window(self, coeffs: np.ndarray, w: Window) -> np.ndarray:
+        """The model force over the window; NaN where a trial parameter set breaks the kernel (a
+        vanishing damping sum divides by zero), which ``window_residual`` counts as a large misfit."""
         out = np.empty_like(w.time_s)
-        kernels.simulate_window(coeffs, w.time_s, w.displacement_m, w.velocity_m_s, w.input_u, w.n_prefix, out)
         self.n_evals += 1
+        try:
+            kernels.simulate_window(coeffs, w.time_s, w.displacement_m, w.velocity_m_s, w.input_u, w.n_prefix, out)
+        except ZeroDivisionError:
+            out[:] = np.nan
         return out
 
     def window_residual(self, coeffs: np.ndarray, i: int) -> np.ndarray:

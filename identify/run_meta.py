@@ -42,9 +42,14 @@ def _step(position: int, step: object, src: str) -> tuple[int, dict]:
     index = step.get("index")
     if isinstance(index, bool) or not isinstance(index, int):
         raise DataError(src, f"steps[{position}].index", f"must be a whole number, got {index!r:.60}")
+    motion = step.get("motion")
+    periodic = not isinstance(motion, dict) or motion.get("kind") in (None, "sine")
     for name, positive in STEP_NUMBERS.items():
         value = step.get(name)
         if value is None:
+            continue
+        if positive and not periodic and value == 0:
+            step = {k: v for k, v in step.items() if k != name}  # a streamed (non-sine) step has no frequency
             continue
         if not _finite_number(value):
             raise DataError(src, f"steps[{position}].{name}", f"must be a finite number, got {value!r:.60}")

@@ -85,7 +85,8 @@ def _monitor_run(tmp_path: Path, measured: np.ndarray, commanded: np.ndarray) ->
                   "voltage_v": np.round(commanded, 0), "stack_voltage_v": measured, "voltage_command_v": commanded,
                   "stack_current_a": np.zeros_like(t), "displacement_setpoint_m": x,
                   "step": np.zeros(len(t), dtype=np.int64)}).to_parquet(run / "samples" / "segment-00000.parquet")
-    doc = {"start": {"uid": "run-m"}, "steps": [{"index": 0, "voltage_v": 0.0,
+    # a streamed step's document: no sine, so frequency_hz and amplitude_mm are written as 0 (none)
+    doc = {"start": {"uid": "run-m"}, "steps": [{"index": 0, "voltage_v": 0.0, "frequency_hz": 0.0, "amplitude_mm": 0.0,
                                                  "motion": {"kind": "triangle"}, "input": {"kind": "steps"}}]}
     (run / "run.json").write_text(json.dumps(doc))
     return run
@@ -100,6 +101,7 @@ def test_run_input_measured_by_default_commanded_on_request(tmp_path: Path) -> N
     assert record.provenance["input_source"] == "measured" and np.all(np.isfinite(record.input_u))
     np.testing.assert_allclose(record.input_u[:100], measured[:100])
     assert record.provenance["input"] == {"kind": "steps"}
+    assert record.frequency_hz is None and record.amplitude_m is None
     (commanded,) = load_run(run, "commanded").tests
     np.testing.assert_array_equal(commanded.input_u, u)
     both = load_run(run, "both").tests
@@ -114,3 +116,20 @@ def test_run_without_the_monitor_falls_back_and_names_what_is_missing(tmp_path: 
     with pytest.raises(DataError, match="measured input was asked for") as info:
         load_run(run, "measured")
     assert info.value.column == "stack_voltage_v"
+
+
+def test_inputs_beyond_the_levels_make_the_default_dependence_clamped() -> None:
+    """Constant sines at 0 and 150 V give linear laws by default; a random record down to -20 V would
+    extrapolate them (a damping can turn negative): piecewise, clamped outside, instead."""
+    from pzdrig.identify.fitting import clamped_dependence
+
+    t, x, v = sine(0.01, 1.0, cycles=5.0)
+    tests = [prepare_record(_record(t, x, v, 1000.0 * v, np.full_like(t, u), nominal_input=u, frequency_hz=1.0),
+                            input_span=150.0) for u in (0.0, 150.0)]
+    assert clamped_dependence("spencer", [0.0, 150.0], tests) is None
+    noisy = tests[0]
+    noisy.input_u = noisy.input_u + 1.0  # sensor noise-sized excursions (< 2 % of the span) do not count
+    assert clamped_dependence("spencer", [0.0, 150.0], tests) is None
+    noisy.input_u = noisy.input_u - 21.0
+    dep = clamped_dependence("spencer", [0.0, 150.0], tests)
+    assert dep == {"alpha": "piecewise", "c0": "piecewise", "c1": "piecewise", "f0": "piecewise"}

@@ -224,6 +224,10 @@ def verdicts(res: dict) -> list[tuple[str, str, object, bool | None]]:
                      u["spencer_fit_time_s"] <= g["utfsm_spencer_fit_s"]))
         rows.append(("UTFSM held-out 0.25 Hz spencer-scaled", "no regression (README 0.066)",
                      u["heldout_0p25hz"].get("spencer-scaled"), None))
+    for key, r in ((res.get("regression") or {}).get("sample_logs") or {}).items():
+        if isinstance(r, dict) and "c_eq_max_abs_rel_error" in r:
+            rows.append((f"sample_logs {key}: c_eq(U) max |rel. error| vs truth", "no regression (README)",
+                         r["c_eq_max_abs_rel_error"], None))
     return rows
 
 

@@ -108,7 +108,11 @@ def part_service(args: argparse.Namespace, data_dir: Path, work: Path) -> dict:
     pred_held = model.simulate([held])[0]
     held_nrmse = nrmse(pred_held, held.force_n)
     print(f"  held-out random record: RMSE/std(F) {held_nrmse:.4f} (std(F) {np.std(held.force_n):.0f} N)")
+    t_sim = time.perf_counter()
     train_pred = model.simulate(train)
+    t_sim = time.perf_counter() - t_sim
+    print(f"  one simulation of the training records: {t_sim:.2f} s; the fit took {fi['fit_time_s'] / t_sim:.0f} of them "
+          f"({fi['nfev']} evaluations + {len(fi['free'])} per finite-difference Jacobian)")
     steps = [row for r, p in zip(train, train_pred, strict=True) if motion(r).get("kind") == "triangle"
              for row in step_rows(r, p)]
     for s in steps:
@@ -146,7 +150,7 @@ def part_service(args: argparse.Namespace, data_dir: Path, work: Path) -> dict:
     return {"fields": fields, "run_id": run["run_id"], "run_wall_s": run["wall_s"], "loader_note": note,
             "records": len(records), "train_samples": samples, "holdout": held.name,
             "fit_time_s": fi["fit_time_s"], "fit_cpu_s": fi["fit_cpu_s"], "nfev": fi["nfev"],
-            "heldout_nrmse": held_nrmse, "steps": steps,
+            "heldout_nrmse": held_nrmse, "steps": steps, "train_simulation_s": t_sim,
             "t63_max_abs_error_ms": max(t63_err) if t63_err else None,
             "t90_max_abs_error_ms": max(t90_err) if t90_err else None,
             "closed_loop": loop, "c_eq_n_s_m": [doc["c_min_n_s_per_m"], doc["c_max_n_s_per_m"]],

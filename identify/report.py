@@ -22,6 +22,15 @@ def _input_lag_line(result: FitResult) -> str:
             f"varying-input test(s): error {lag.cost:.4g} vs {lag.cost_without_lag:.4g} without the lag")
 
 
+def _rate_limit_line(result: FitResult, unit: str) -> str | None:
+    rate = float(getattr(result.model, "input_rate_limit_per_s", 0.0) or 0.0)
+    est = next((e for e in result.estimates if e.name == "input_rate_limit_per_s"), None)
+    if rate <= 0.0:
+        return None
+    spread = f" +/- {est.stderr:.3g} (1 se)" if est is not None else " (given to the fit)"
+    return f"    input rate limit = {rate:.4g} {unit or 'input units'}/s{spread}"
+
+
 def fit_report(result: FitResult, input_name: str = "input", input_unit: str = "",
                per_test: list[dict] | None = None, heldout: list[dict] | None = None,
                extra: list[str] | None = None) -> str:
@@ -32,6 +41,7 @@ def fit_report(result: FitResult, input_name: str = "input", input_unit: str = "
              "    dependence on the input: " + (", ".join(f"{k}: {v}" for k, v in m.dependence.items()) or "none")
              + ("; fixed: " + ", ".join(f"{k}={v:g}" for k, v in m.fixed.items()) if m.fixed else ""),
              _input_lag_line(result),
+             *filter(None, [_rate_limit_line(result, input_unit)]),
              "[[Fit Statistics]]",
              f"    # fitting method   = differential_evolution (seed {result.seed}) + least_squares (trf)",
              f"    # function evals   = {result.nfev} (record simulations)",

@@ -109,6 +109,7 @@ def test_rate_limit_identified_with_the_lag(tmp_path: Path) -> None:
     assert model.input_rate_limit_per_s == pytest.approx(5.0, rel=0.05)
     assert model.input_lag_s == pytest.approx(TRUE_LAG_S, rel=0.1)
     assert result.controller_export["model"]["coeffs"] == model.coeffs().tolist()
+    assert "input rate limit = " in result.report_text
 
 
 def test_lag_from_an_external_file_with_an_input_column(tmp_path: Path) -> None:

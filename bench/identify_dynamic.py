@@ -149,7 +149,8 @@ def part_service(args: argparse.Namespace, data_dir: Path, work: Path) -> dict:
             print(f"  pzdrig identify --model {name}: FAILED {exc}")
     return {"fields": fields, "run_id": run["run_id"], "run_wall_s": run["wall_s"], "loader_note": note,
             "records": len(records), "train_samples": samples, "holdout": held.name,
-            "fit_time_s": fi["fit_time_s"], "fit_cpu_s": fi["fit_cpu_s"], "nfev": fi["nfev"],
+            "fit_time_s": fi["fit_time_s"], "fit_cpu_s": fi["fit_cpu_s"], "nfev": fi["nfev"], "fit_cost": fi["cost"],
+            "fit_message": fi["message"],
             "heldout_nrmse": held_nrmse, "steps": steps, "train_simulation_s": t_sim,
             "t63_max_abs_error_ms": max(t63_err) if t63_err else None,
             "t90_max_abs_error_ms": max(t90_err) if t90_err else None,

@@ -60,3 +60,26 @@ def test_a_record_without_a_run_in_is_named(tmp_path: Path) -> None:
     with pytest.raises(DataError, match="record needs at least 1 s") as info:
         prepare_dataset(data)
     assert info.value.column == "time"
+
+
+def test_one_fit_over_sines_and_a_random_record(tmp_path: Path) -> None:
+    """Constant-input sines (levels 0 and 2 V) and a white-noise record in one global fit: the sines set
+    the levels and the c_eq table, the random record the lag; every record is fitted and scored by kind."""
+    from id_synth import synthetic_tests, write_manifest
+    from pzdrig.identify.jobs import run_identification
+
+    truth = spencer_truth()
+    sines = synthetic_tests(truth, [(0.0, 0.01, 1.0), (2.0, 0.01, 1.0)], noise_frac=0.01, seed=5, cycles=5.0,
+                            points_per_cycle=1000)
+    (tmp_path / "sines").mkdir()
+    sine_manifest = write_manifest(tmp_path / "sines", sines)
+    random_manifest = write_random_manifest(tmp_path / "random", {"wn": random_record(truth, seed=6, duration_s=15.0)})
+    result = run_identification([sine_manifest, random_manifest], "spencer", make_plots=False)
+    assert result.fit.model.levels == [0.0, 2.0]
+    assert sorted(result.fit.tests) == sorted([s[0] for s in sines] + ["wn"])
+    assert {r["test"]: r["kind"] for r in result.per_test} == {sines[0][0]: "sine", sines[1][0]: "sine", "wn": "random"}
+    assert [row["test"] for row in result.controller_export["c_eq_table"]] == [s[0] for s in sines]
+    assert result.fit.input_lag is not None and result.fit.input_lag.tau_s == pytest.approx(TRUE_LAG_S, rel=0.2)
+    random_row = next(r for r in result.per_test if r["kind"] == "random")
+    assert random_row["nrmse_std"] < 0.05
+    assert max(r["one_cycle_rmse_over_max"] for r in result.per_test if r["kind"] == "sine") < 0.03

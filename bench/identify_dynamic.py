@@ -153,6 +153,8 @@ def part_service(args: argparse.Namespace, data_dir: Path, work: Path) -> dict:
             "fit_message": fi["message"],
             "heldout_nrmse": held_nrmse, "steps": steps, "train_simulation_s": t_sim,
             "t63_max_abs_error_ms": max(t63_err) if t63_err else None,
+            "t63_median_abs_error_ms": float(np.median(t63_err)) if t63_err else None,
+            "t63_steps_within_goal": sum(e <= GOALS["t63_ms"] for e in t63_err), "t63_steps": len(t63_err),
             "t90_max_abs_error_ms": max(t90_err) if t90_err else None,
             "closed_loop": loop, "c_eq_n_s_m": [doc["c_min_n_s_per_m"], doc["c_max_n_s_per_m"]],
             "compare": others, "identified": model.values}
@@ -210,6 +212,8 @@ def verdicts(res: dict) -> list[tuple[str, str, object, bool | None]]:
                      s["heldout_nrmse"] <= g["heldout_nrmse"]))
         e = s["t63_max_abs_error_ms"]
         rows.append(("pzd t63 |model - sim| max over steps (ms)", f"<= {g['t63_ms']}", e, None if e is None else e <= g["t63_ms"]))
+        rows.append(("pzd t63 |model - sim| median over steps (ms)", f"<= {g['t63_ms']}", s["t63_median_abs_error_ms"], None))
+        rows.append(("pzd t63: steps within the goal", f"of {s['t63_steps']}", s["t63_steps_within_goal"], None))
         for sc, r in s["closed_loop"].items():
             ok_gap = r["gap_wk_db"] is not None and abs(r["gap_wk_db"]) <= g["gap_db"]
             ok_x = r["exposure_ratio"] is not None and 1 / g["exposure_ratio"] <= r["exposure_ratio"] <= g["exposure_ratio"]

@@ -7,7 +7,9 @@ run engine (`service.tools.record_sample_logs.record`: 8 steps, each alternating
 sample clock (against the half period), the identified lag with its 95 % interval, and the lag the
 simulator's own noise-free chain implies (`rig.sim.response`). Ends with one JSON line.
 
-Usage: python bench/input_lag.py [--runs 3] [--half-period-s 0.35]   (about 1.5 min per run)
+Usage: python bench/input_lag.py [--runs 3] [--half-period-s 0.35] [--input measured|commanded]
+(about 1.5 min per run). The lag is fitted on identify's default input (the stack voltage measured on the
+sample clock where the run recorded it) or the one named; the simulator's chain from the commands.
 """
 
 from __future__ import annotations
@@ -35,17 +37,17 @@ LEVELS_RUN = ROOT / "sample_logs" / "characterisation-sim"
 SWITCH_V = 77.143
 
 
-def one_run(out: Path, half_period_s: float) -> dict:
+def one_run(out: Path, half_period_s: float, input_source: str | None) -> dict:
     run_dir = record(out, "switching", 8, 4, 2, 1000.0, SWITCH_V, half_period_s)
     doc = json.loads((run_dir / "run.json").read_text())
     spacing = np.concatenate([np.diff([c["time_s"] for c in s["voltage_commands"][1:]])
                               for s in doc["steps"] if s.get("voltage_commands")])
-    tests = prepare_dataset(load_sources([LEVELS_RUN, run_dir]))
+    tests = prepare_dataset(load_sources([LEVELS_RUN, run_dir], input_source=input_source))
     started = time.perf_counter()
     result = fit("spencer", tests, seed=0)
     fit_s = time.perf_counter() - started
     lag = result.input_lag
-    records = load_run(run_dir).tests
+    records = load_run(run_dir, input_source="commanded").tests  # the truth needs the commands
     by_name = {t.name: t for t in tests}
     truth = lag_implied_by(result.model, [by_name[r.name] for r in records], run_truth_forces(doc["steps"], records))
     row = {"commands": int(len(spacing) + 1), "spacing_mean_s": float(np.mean(spacing)),
@@ -65,6 +67,8 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--half-period-s", type=float, default=0.35)
+    parser.add_argument("--input", choices=("measured", "commanded"), default=None,
+                        help="input to fit the lag on (default: identify's, measured where recorded)")
     args = parser.parse_args()
     if not (LEVELS_RUN / "run.json").is_file():
         print(f"{LEVELS_RUN} absent: skipped")
@@ -75,7 +79,7 @@ def main() -> int:
     for k in range(args.runs):
         with tempfile.TemporaryDirectory(prefix="pzdrig-input-lag-") as tmp:
             print(f" run {k + 1}:", flush=True)
-            rows.append(one_run(Path(tmp), args.half_period_s))
+            rows.append(one_run(Path(tmp), args.half_period_s, args.input))
     taus = [r["tau_s"] for r in rows if r["tau_s"] is not None]
     truths = [r["truth_equivalent_tau_s"] for r in rows if r["truth_equivalent_tau_s"] is not None]
     inside = sum(r["ci95_s"][0] <= r["truth_equivalent_tau_s"] <= r["ci95_s"][1] for r in rows
@@ -83,7 +87,8 @@ def main() -> int:
     if taus:
         print(f"  identified {1e3 * np.mean(taus):.2f} ms (sd {1e3 * np.std(taus):.2f} over {len(taus)} runs); "
               f"simulator chain {1e3 * np.mean(truths):.2f} ms; inside the 95 % interval in {inside}/{len(rows)}")
-    print(json.dumps({"bench": "input_lag", "runs": rows, "tau_mean_s": float(np.mean(taus)) if taus else None,
+    print(json.dumps({"bench": "input_lag", "input": args.input or "default", "runs": rows,
+                      "tau_mean_s": float(np.mean(taus)) if taus else None,
                       "tau_sd_s": float(np.std(taus)) if taus else None, "truth_inside_ci": inside}))
     return 0
 

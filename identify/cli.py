@@ -28,7 +28,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         "tests whose input changes during the motion, else 0 (constant-input tests cannot identify it)")
     p.add_argument("--input", choices=("measured", "commanded", "both"), default=None, dest="input_source",
                    help="per-sample input to fit on: the measured stack voltage (manifest: the input column), the "
-                        "commanded setpoint (input_command), or both; default: measured where recorded")
+                        "commanded setpoint (input_command), or both; default: measured where recorded "
+                        "(pzd: commanded only, its amplifier stage is in the model)")
+    p.add_argument("--max-nfev", type=int, default=None, metavar="N",
+                   help="pzd only: cap on the fit's least-squares iterations (default 400; each also simulates "
+                        "the records once per free parameter for the Jacobian)")
+    p.add_argument("--no-closed-loop", action="store_false", dest="closed_loop",
+                   help="skip the report's closed-loop check (export in the loop vs the simulated PZD physics; "
+                        "about 1 s per 25 s simulated, ~4 s)")
+    p.add_argument("--closed-loop-duration-s", type=float, default=None, metavar="S",
+                   help="shorten each closed-loop scenario to S seconds (default: the scenarios' own, 25 s and 60 s)")
     p.add_argument("--cv", choices=("frequency", "amplitude", "test"), default=None,  # validation.CV_GROUPINGS
                    help="also cross-validate, leaving out one whole frequency, amplitude, or one test at a time")
     p.set_defaults(func=_identify)
@@ -47,17 +56,26 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def _identify(args: argparse.Namespace) -> int:
     from pzdrig.identify.export import write_export
     from pzdrig.identify.jobs import run_identification
+    from pzdrig.identify.jobs_pzd import PZD_MODEL
 
     holdout = None
     if args.holdout_frequency_hz is not None:
         holdout = ("frequency", args.holdout_frequency_hz)
     elif args.holdout_amplitude_mm is not None:
         holdout = ("amplitude", args.holdout_amplitude_mm)
+    extra = {}
+    if args.max_nfev is not None:
+        if args.model != PZD_MODEL:
+            print(f"error: --max-nfev applies to --model {PZD_MODEL} only, not {args.model}", file=sys.stderr)
+            return 2
+        extra["max_nfev"] = args.max_nfev
     try:
         result = run_identification(args.sources, args.model, args.data_dir, args.seed,
                                     progress=lambda f, m: print(f"[{100 * f:5.1f}%] {m}", file=sys.stderr),
                                     holdout=holdout, make_plots=args.plots is not None,
-                                    input_lag_s=args.input_lag_s, input_source=args.input_source)
+                                    input_lag_s=args.input_lag_s, input_source=args.input_source,
+                                    closed_loop=args.closed_loop,
+                                    closed_loop_duration_s=args.closed_loop_duration_s, **extra)
     except (DataError, ValueError) as exc:
         print("error: " + " ".join(str(exc).splitlines()), file=sys.stderr)  # one line
         return 2
@@ -67,7 +85,9 @@ def _identify(args: argparse.Namespace) -> int:
         for name, png in result.plots.items():
             (args.plots / name).write_bytes(png)
     print(result.report_text)
-    if args.cv:
+    if args.cv and result.model_name == PZD_MODEL:
+        print(f"[[Cross-validation]] not available for {PZD_MODEL} (its own fit); use --holdout-* instead")
+    elif args.cv:
         from pzdrig.identify.validation import cross_validate, format_group, heldout_score
 
         folds = cross_validate(result.model_name, result.tests, args.cv, seed=args.seed)
@@ -91,6 +111,7 @@ def _predict(args: argparse.Namespace) -> int:
     from pzdrig.identify.dataset import load_sources
     from pzdrig.identify.export import model_from_export
     from pzdrig.identify.jobs import prepare_dataset
+    from pzdrig.identify.jobs_pzd import PZD_MODEL, PzdDamper, pzd_input_source
     from pzdrig.identify.metrics import mean_metrics, metrics_for_test
     from pzdrig.identify.report import metric_lines
 
@@ -98,8 +119,10 @@ def _predict(args: argparse.Namespace) -> int:
         doc = json.loads(Path(args.model_file).read_text())
         if doc.get("schema") != "pzdrig.controller-model/1":
             raise ModelFileError(f"{args.model_file}: field 'schema' is {doc.get('schema')!r}")
-        model = model_from_export(doc)
-        dataset = load_sources([args.manifest], args.data_dir, args.input_source)
+        is_pzd = doc.get("model", {}).get("name") == PZD_MODEL
+        model = PzdDamper.from_export(doc) if is_pzd else model_from_export(doc)
+        source = pzd_input_source(args.input_source) if is_pzd else args.input_source
+        dataset = load_sources([args.manifest], args.data_dir, source)
         tests = prepare_dataset(dataset)
     except (DataError, ModelFileError, ValueError, KeyError, json.JSONDecodeError) as exc:
         print("error: " + " ".join(str(exc).splitlines()), file=sys.stderr)  # one line

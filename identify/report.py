@@ -72,14 +72,21 @@ def fit_report(result: FitResult, input_name: str = "input", input_unit: str = "
              if abs(result.correlation[i, j]) >= CORREL_SHOWN]
     for _, i, j in sorted(pairs, reverse=True)[:20]:
         lines.append(f"    C({names[i]}, {names[j]}) = {result.correlation[i, j]:+.4f}")
+    lines += result_lines(per_test, heldout, [*result.warnings, *(extra or [])])
+    return "\n".join(lines)
+
+
+def result_lines(per_test: list[dict] | None, heldout: list[dict] | None, warnings: list[str]) -> list[str]:
+    """The report's metric sections (fitted, held-out) and its warnings."""
+    lines: list[str] = []
     for title, rows in (("[[Metrics: fitted tests]]", per_test), ("[[Metrics: held-out tests]]", heldout)):
         if rows:
             lines.append(title)
             lines.extend("    " + line for line in metric_lines(rows))
-    if result.warnings or extra:
+    if warnings:
         lines.append("[[Warnings]]")
-        lines.extend(f"    {w}" for w in [*result.warnings, *(extra or [])])
-    return "\n".join(lines)
+        lines.extend(f"    {w}" for w in warnings)
+    return lines
 
 
 def _nan_fmt(x: float | None, spec: str) -> str:

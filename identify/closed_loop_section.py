@@ -61,7 +61,11 @@ def closed_loop_section(export: dict, enabled: bool = True, duration_s: float | 
     from pzdrig.control.closed_loop_check import closed_loop_check, closed_loop_json
 
     t0 = time.perf_counter()
-    rows = closed_loop_check(export, scenarios=SCENARIOS, law=LAW, duration_s=duration_s)
+    try:
+        rows = closed_loop_check(export, scenarios=SCENARIOS, law=LAW, duration_s=duration_s)
+    except Exception as exc:  # noqa: BLE001 - the check is an addition: its failure is reported, not fatal
+        out.update({"note": f"failed: {type(exc).__name__}: {exc}", "time_s": time.perf_counter() - t0})
+        return out
     out.update({"applies": True, "rows": rows, "check": closed_loop_json(rows), "time_s": time.perf_counter() - t0,
                 "simulated_s": float(sum(r["duration_s"] for r in rows)),
                 "note": "model in the loop (pzdrig simulate --damper MODEL.json) vs the simulated PZD's physics "

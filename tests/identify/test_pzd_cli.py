@@ -68,3 +68,6 @@ def test_closed_loop_section_skipped_and_out_of_range() -> None:
     assert not_applicable_reason({"input": {"unit": "V", "min": 0.0, "max": 150.0}}) is None
     section = closed_loop_section({"input": {"unit": "V", "min": 0.0, "max": 150.0}}, enabled=False)
     assert not section["applies"] and section["rows"] == [] and "skipped" in section["note"]
+    broken = closed_loop_section({"schema": "pzdrig.controller-model/1", "model": {"name": "x", "coeffs": []},
+                                  "input": {"unit": "V", "min": 0.0, "max": 150.0}})
+    assert not broken["applies"] and broken["note"].startswith("failed: ModelFileError")

@@ -77,8 +77,21 @@ def cli_fit_and_predict(model: str, train: Path, held: Path, work: Path, *extra:
     stdout, _ = cli("predict", str(out), str(held), "--out", str(work / f"pred-{model}"), "--json", *extra)
     (row,) = json.loads(stdout.strip().splitlines()[-1])["tests"]
     export = json.loads(out.read_text())
-    return {"cli_wall_s": fit_wall, "heldout_nrmse": row.get("nrmse_std"), "heldout_kind": row.get("kind"),
+    return {"export": str(out), "cli_wall_s": fit_wall, "heldout_nrmse": row.get("nrmse_std"), "heldout_kind": row.get("kind"),
             "input_lag_s": export.get("input_lag_s"), "input_lag_fit": export.get("input_lag_fit")}
+
+
+def closed_loop(export_path: Path) -> dict:
+    """``control.closed_loop_check`` (comfort law, seed-fig6 and iso8608-c): the export vs --sim-pzd."""
+    loop = {}
+    for row in closed_loop_check(export_path, scenarios=("seed-fig6", "iso8608-c"), law="comfort"):
+        loop[row["scenario"]] = {k: row[k] for k in ("model_acc_k_wk_rms_m_s2", "sim_pzd_acc_k_wk_rms_m_s2",
+                                                     "model_exposure_h", "sim_pzd_exposure_h", "gap_wk_db",
+                                                     "exposure_ratio", "model_stable", "sim_pzd_stable")}
+        print(f"  closed loop {row['scenario']}: Wk {row['model_acc_k_wk_rms_m_s2']:.3f} vs sim PZD "
+              f"{row['sim_pzd_acc_k_wk_rms_m_s2']:.3f} m/s^2 (gap {row['gap_wk_db']:+.2f} dB), exposure "
+              f"{row['model_exposure_h']:.3f} vs {row['sim_pzd_exposure_h']:.3f} h (x{row['exposure_ratio']:.2f})")
+    return loop
 
 
 def part_service(args: argparse.Namespace, data_dir: Path, work: Path) -> dict:
@@ -124,15 +137,7 @@ def part_service(args: argparse.Namespace, data_dir: Path, work: Path) -> dict:
                           metrics={"held_out": {"nrmse_vs_measured": held_nrmse}})
     export_path = work / "pzd.json"
     export_path.write_text(json.dumps(doc, indent=1))
-    rows = closed_loop_check(export_path, scenarios=("seed-fig6", "iso8608-c"), law="comfort")
-    loop = {}
-    for row in rows:
-        loop[row["scenario"]] = {k: row[k] for k in ("model_acc_k_wk_rms_m_s2", "sim_pzd_acc_k_wk_rms_m_s2",
-                                                     "model_exposure_h", "sim_pzd_exposure_h", "gap_wk_db",
-                                                     "exposure_ratio", "model_stable", "sim_pzd_stable")}
-        print(f"  closed loop {row['scenario']}: Wk {row['model_acc_k_wk_rms_m_s2']:.3f} vs sim PZD "
-              f"{row['sim_pzd_acc_k_wk_rms_m_s2']:.3f} m/s^2 (gap {row['gap_wk_db']:+.2f} dB), exposure "
-              f"{row['model_exposure_h']:.3f} vs {row['sim_pzd_exposure_h']:.3f} h (x{row['exposure_ratio']:.2f})")
+    loop = closed_loop(export_path)
     train_dir = run_copy(run["run_dir"], work / "run-train", {step_of(r) for r in train})
     held_dir = run_copy(run["run_dir"], work / "run-held", {step_of(held)})
     others = {}
@@ -147,6 +152,9 @@ def part_service(args: argparse.Namespace, data_dir: Path, work: Path) -> dict:
         except RuntimeError as exc:
             others[name] = {"error": str(exc)}
             print(f"  pzdrig identify --model {name}: FAILED {exc}")
+    if "export" in others.get("pzd", {}):
+        print("  the CLI's pzd export in the loop:")
+        others["pzd"]["closed_loop"] = closed_loop(Path(others["pzd"]["export"]))
     return {"fields": fields, "run_id": run["run_id"], "run_wall_s": run["wall_s"], "loader_note": note,
             "records": len(records), "train_samples": samples, "holdout": held.name,
             "fit_time_s": fi["fit_time_s"], "fit_cpu_s": fi["fit_cpu_s"], "nfev": fi["nfev"], "fit_cost": fi["cost"],
@@ -221,6 +229,16 @@ def verdicts(res: dict) -> list[tuple[str, str, object, bool | None]]:
             rows.append((f"closed loop {sc} exposure ratio", f"within x{g['exposure_ratio']}", r["exposure_ratio"], ok_x))
         rows.append(("pzd fit time over the template's records (s wall)", f"<= {g['fit_s']}", s["fit_time_s"],
                      s["fit_time_s"] <= g["fit_s"]))
+    c = (s.get("compare") or {}).get("pzd") or {}
+    if "heldout_nrmse" in c:
+        rows.append(("CLI pzd (pzdrig identify RUN --model pzd): held-out", f"<= {g['heldout_nrmse']}",
+                     c["heldout_nrmse"], c["heldout_nrmse"] <= g["heldout_nrmse"]))
+        rows.append(("CLI pzd: fit wall incl. loading and export (s)", f"<= {g['fit_s']}", c["cli_wall_s"],
+                     c["cli_wall_s"] <= g["fit_s"]))
+        for sc, r in (c.get("closed_loop") or {}).items():
+            rows.append((f"CLI pzd closed loop {sc} gap dB / exposure x", f"{g['gap_db']} / x{g['exposure_ratio']}",
+                         f"{r['gap_wk_db']:+.2f} / x{r['exposure_ratio']:.2f}",
+                         abs(r["gap_wk_db"]) <= g["gap_db"] and 1 / g["exposure_ratio"] <= r["exposure_ratio"] <= g["exposure_ratio"]))
     w = res.get("white_noise") or {}
     if w and "lag_s" in w:
         rel = abs(w["lag_s"] / w["true_lag_s"] - 1)

@@ -9,6 +9,7 @@ a sequence built from a template over the REST API and run to completion (``benc
 from __future__ import annotations
 
 import contextlib
+import os
 import subprocess
 import sys
 import time
@@ -40,9 +41,9 @@ class SimService:
 
 @contextlib.contextmanager
 def sim_service(data_dir: Path, startup_timeout_s: float = 90.0) -> Iterator[SimService]:
-    """``pzdrig serve --sim`` on a free 127.0.0.1 port with ``data_dir``; an operator ``bench`` token."""
+    """``pzdrig serve --sim`` on a free 127.0.0.1 port with ``data_dir``; a new operator's token."""
     data_dir.mkdir(parents=True, exist_ok=True)
-    token = add_user(data_dir, "bench", "operator")
+    token = add_user(data_dir, f"bench-{os.getpid()}-{int(time.time())}", "operator")  # a reused data dir too
     port = free_port()
     log_path = data_dir / f"serve-{port}.log"
     with open(log_path, "w") as log:

@@ -3,20 +3,22 @@
 1. Simulated PZD: a real ``pzdrig serve --sim`` (uvicorn, temp data dir, operator token) builds the
    ``dynamic-identification`` template over the REST API and runs it; the run directory is read with
    identify's loader (commanded input) and the template's hold-out record (the random step with
-   ``holdout_seed``) is left out of every fit. The grey-box ``pzd`` model is fitted with
-   ``model_pzd.fit_pzd`` (``pzdrig identify --model pzd`` is not wired: the public API, as the CLI
-   would), exported with ``export_pzd.export_document``; ``spencer`` and ``tanh`` through
-   ``pzdrig identify`` / ``pzdrig predict`` on manifests written from the same records. Goals: held-out
-   RMSE/std(F) <= 0.08, t63 within 1 ms of the simulator's measured force after each voltage step,
-   closed loop (comfort law, seed-fig6 and iso8608-c; ``control.closed_loop_check``) Wk gap <= 1.5 dB
-   and exposure within x1.5, fit <= 60 s.
+   ``holdout_seed``) is left out of every fit. The grey-box ``pzd`` model is fitted with the public
+   API ``model_pzd.fit_pzd`` and exported with ``export_pzd.export_document`` (the figures below);
+   ``spencer``, ``tanh`` and, when the CLI offers it, ``pzd`` also through ``pzdrig identify RUN
+   --input commanded`` / ``pzdrig predict`` on copies of the run directory split at the hold-out (the
+   CLI's pzd export is put in the loop too). Goals: held-out RMSE/std(F) <= 0.08, t63 within 1 ms of
+   the simulator's measured force after each voltage step, closed loop (comfort law, seed-fig6 and
+   iso8608-c; ``control.closed_loop_check``) Wk gap <= 1.5 dB and exposure within x1.5, fit <= 60 s.
+   The full run uses the template's defaults but 2 mm r.m.s. random motion (``FULL_FIELDS``).
 2. External white-noise records (``tests/identify/id_random.py``: a known Spencer model with a 10 ms
    input lag, CSV + manifest with an input column) through ``pzdrig identify --model spencer``: lag
    value and interval, held-out force RMSE/std through ``pzdrig predict``.
 3. No regression (by import of ``bench/identify.py`` and ``bench/identify_sample_logs.py``): UTFSM
    held-out 0.25 Hz and global fit times, c_eq(U) of the sample_logs fits against the simulator's truth.
 
-Usage: nice -n 19 python bench/identify_dynamic.py [--quick] [--data-dir DIR] [--keep]; last line: JSON.
+Usage: python bench/identify_dynamic.py [--quick] [--data-dir DIR] [--keep] [--run-dir RUN] [--skip PARTS];
+the last line is one JSON object (exit 1 when a part failed). Full: ~10 min (2.5 min of it the run).
 """
 
 from __future__ import annotations

@@ -212,6 +212,10 @@ def load_run(run_dir: str | Path, input_source: str | None = None) -> Dataset:
         time_s = group["time_s"].to_numpy(float)
         doc_commands = (commanded_input(time_s, meta["voltage_commands"], src, step_index)
                         if meta.get("voltage_commands") else None)
+        setpoint_only = (doc_commands is None and input_source == "commanded" and "voltage_command_v" not in group
+                         and "voltage_v" in meta and not isinstance(meta.get("input"), dict))
+        if setpoint_only:  # an older run's constant step: the command was its setpoint throughout
+            doc_commands = np.full(len(group), float(meta["voltage_v"]))
         inputs = step_inputs(group, time_s, doc_commands, input_source, f"{run_path}/samples (step {step_index})")
         if not inputs:
             inputs = [("voltage_v", np.full(len(group), float(meta.get("voltage_v", np.nan))))]
@@ -236,7 +240,7 @@ def load_run(run_dir: str | Path, input_source: str | None = None) -> Dataset:
                 nominal_input=float(meta["voltage_v"]) if "voltage_v" in meta else None,
             )
             if label == "commanded" and doc_commands is not None and "voltage_command_v" not in group:
-                record.provenance["input_source"] = "voltage_commands"
+                record.provenance["input_source"] = "step voltage_v" if setpoint_only else "voltage_commands"
             check_raw_record(record)
             tests.append(record)
     if not tests:

@@ -118,6 +118,28 @@ def test_run_without_the_monitor_falls_back_and_names_what_is_missing(tmp_path: 
     assert info.value.column == "stack_voltage_v"
 
 
+
+def test_an_older_runs_constant_step_fits_on_its_setpoint_when_the_commanded_input_is_asked(tmp_path: Path) -> None:
+    """A run from before the monitor columns: a constant-voltage sine step has neither voltage_command_v
+    nor voltage_commands; its command was the step's voltage_v throughout (the default keeps voltage_v,
+    the amplifier poll)."""
+    t = np.arange(0.0, 2.0, 1e-3)
+    x = 0.01 * np.sin(2 * np.pi * t)
+    run = tmp_path / "run-old"
+    (run / "samples").mkdir(parents=True)
+    pd.DataFrame({"time_s": t, "displacement_m": x, "velocity_m_s": 0.02 * np.pi * np.cos(2 * np.pi * t),
+                  "force_n": 500.0 * np.cos(2 * np.pi * t), "voltage_v": np.full_like(t, 60.1),
+                  "step": np.zeros(len(t), dtype=np.int64)}).to_parquet(run / "samples" / "segment-00000.parquet")
+    doc = {"start": {"uid": "run-old"}, "steps": [{"index": 0, "voltage_v": 60.0, "frequency_hz": 1.0,
+                                                   "amplitude_mm": 10.0}]}
+    (run / "run.json").write_text(json.dumps(doc))
+    (default,) = load_run(run).tests
+    assert default.provenance["input_source"] == "voltage_v" and np.all(default.input_u == 60.1)
+    (commanded,) = load_run(run, "commanded").tests
+    assert commanded.provenance["input_source"] == "step voltage_v" and np.all(commanded.input_u == 60.0)
+    with pytest.raises(DataError, match="measured input was asked for"):
+        load_run(run, "measured")
+
 def test_inputs_beyond_the_levels_make_the_default_dependence_clamped() -> None:
     """Constant sines at 0 and 150 V give linear laws by default; a random record down to -20 V would
     extrapolate them (a damping can turn negative): piecewise, clamped outside, instead."""

@@ -45,8 +45,8 @@ from pzdrig.identify.model_pzd import fit_pzd, nrmse  # noqa: E402
 
 PZDRIG = [sys.executable, "-m", "pzdrig.cli"]
 QUICK_FIELDS = {"damper_id": "pzd-sim", "level_voltages_v": [0.0, 150.0], "sine_frequency_hz": 2.0,
-                "sine_amplitude_mm": 5.0, "sine_warmup_cycles": 0, "sine_cycles": 3, "velocities_mm_s": [20.0, 100.0],
-                "amplitude_mm": 10.0, "triangle_cycles": 1, "random_duration_s": 6.0, "random_warmup_s": 0.5,
+                "sine_amplitude_mm": 5.0, "sine_warmup_cycles": 0, "sine_cycles": 3, "velocities_mm_s": [20.0, 50.0],
+                "amplitude_mm": 10.0, "triangle_cycles": 2, "random_duration_s": 6.0, "random_warmup_s": 0.5,
                 "random_rms_mm": 3.0}
 FULL_FIELDS = {"damper_id": "pzd-sim", "random_rms_mm": 2.0}
 """The template's defaults but 2 mm r.m.s. random motion: with the default 3 mm the first random record

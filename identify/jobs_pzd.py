@@ -22,8 +22,10 @@ from pzdrig.identify.model_pzd import PZD_PARAMS, PzdModel, fit_pzd
 from pzdrig.identify.preprocess import PreparedTest
 
 PZD_MODEL = PZD_DECL.name
-SKIP_S = 0.2
-"""Seconds at the start of each record left out of the cost (the fresh model state settles)."""
+SKIP_S = 0.0
+"""Seconds at the start of each record left out of the cost. 0: on ``rig.sim.records`` 3 s records the fit
+from the prepared records stops after 27 evaluations (17 s); with 0.2 s left out it ran 400 evaluations
+(250 s) to a 3x higher cost (the records' first samples, from rest, pin the force offset and the state)."""
 FIT_OPTIONS = ("max_nfev", "skip_s", "start", "fixed")
 
 

@@ -10,6 +10,7 @@ import re
 from pzd_cli_records import short_pzd_records, write_pzd_manifest
 from pzdrig.identify.closed_loop_section import closed_loop_section, not_applicable_reason
 from pzdrig.identify.export import controller_model_from_dict
+from pzdrig.rig.sim import records as rec
 
 from pzdrig.cli import main
 
@@ -17,9 +18,10 @@ NUMBER = r"[-+0-9.e]+"
 
 
 def test_pzd_identify_report_closed_loop_and_predict(tmp_path, capsys) -> None:
-    manifest = write_pzd_manifest(tmp_path / "data", short_pzd_records())
+    records = short_pzd_records()
+    manifest = write_pzd_manifest(tmp_path / "data", records)
     out = tmp_path / "pzd.json"
-    rc = main(["identify", str(manifest), "--model", "pzd", "--out", str(out), "--max-nfev", "10",
+    rc = main(["identify", str(manifest), "--model", "pzd", "--out", str(out), "--max-nfev", "40",
                "--closed-loop-duration-s", "5"])
     report = capsys.readouterr().out
     assert rc == 0, report
@@ -36,13 +38,17 @@ def test_pzd_identify_report_closed_loop_and_predict(tmp_path, capsys) -> None:
     sims = re.findall(rf"--sim-pzd\s+({NUMBER})\s+({NUMBER})\s+({NUMBER})\s+True", loop)
     assert len(sims) == 2 and all(float(v) > 0 for row in sims for v in row), loop
     assert "check time" in loop and "10 s simulated" in loop
-    rc = main(["predict", str(out), str(manifest), "--out", str(tmp_path / "pred"), "--json"])
+    # predict: a held-out random record (other seeds and band) and the step record
+    other = write_pzd_manifest(tmp_path / "held", [rec.held_out_record(2.0, seed=7), records[1]])
+    rc = main(["predict", str(out), str(other), "--out", str(tmp_path / "pred"), "--json"])
     lines = capsys.readouterr().out.strip().splitlines()
     assert rc == 0
     pred = json.loads(lines[-1])
-    assert pred["model"] == "pzd" and [t["kind"] for t in pred["tests"]] == ["random", "steps", "sine"]
-    assert pred["tests"][0]["nrmse_std"] < 0.3 and pred["tests"][1]["t63_measured_ms"] > 0
-    assert (tmp_path / "pred" / "record-2.csv").exists()
+    assert pred["model"] == "pzd" and [t["kind"] for t in pred["tests"]] == ["random", "steps"]
+    assert pred["tests"][0]["nrmse_std"] < 0.05, pred  # measured 0.005 after 32 evaluations
+    steps = pred["tests"][1]
+    assert steps["steps_scored"] >= 1 and steps["t63_error_ms"] <= 2.0 and steps["t90_error_ms"] <= 3.0, steps
+    assert (tmp_path / "pred" / "record-1.csv").exists()
 
 
 def test_pzd_refuses_the_measured_input(tmp_path, capsys) -> None:

@@ -77,3 +77,22 @@ def test_closed_loop_section_skipped_and_out_of_range() -> None:
     broken = closed_loop_section({"schema": "pzdrig.controller-model/1", "model": {"name": "x", "coeffs": []},
                                   "input": {"unit": "V", "min": 0.0, "max": 150.0}})
     assert not broken["applies"] and broken["note"].startswith("failed: ModelFileError")
+
+
+def test_service_job_call_accepts_pzd(tmp_path) -> None:
+    """The service job's call (``service/jobs/identification.py``: sources, model, data_dir, seed, progress)
+    with model "pzd": a JSON-able result with the closed-loop rows of both scenarios, progress 0..1."""
+    from pzdrig.identify.jobs import MODEL_CHOICES, run_identification
+    from pzdrig.service.jsonable import jsonable
+
+    assert "pzd" in MODEL_CHOICES
+    manifest = write_pzd_manifest(tmp_path / "data", short_pzd_records(duration_s=1.5, seed=6))
+    seen: list[float] = []
+    result = run_identification([manifest], "pzd", tmp_path, 0, lambda f, _m: seen.append(f))
+    doc = json.loads(json.dumps(jsonable(result.to_dict())))
+    assert doc["model"] == "pzd" and doc["fit"]["nfev"] > 0 and doc["controller_export"]["model"]["name"] == "pzd"
+    loop = doc["closed_loop"]
+    assert loop["applies"] and [r["scenario"] for r in loop["rows"]] == ["seed-fig6", "iso8608-c"]
+    assert all(r["model_acc_k_wk_rms_m_s2"] > 0 and r["sim_pzd_acc_k_wk_rms_m_s2"] > 0 for r in loop["rows"])
+    assert loop["simulated_s"] == 85.0 and loop["time_s"] > 0
+    assert seen == sorted(seen) and seen[-1] == 1.0 and "c_eq.png" not in result.plots

@@ -93,7 +93,8 @@ def input_dynamics_from_fit(result: FitResult, problem: Problem, tests: list[Pre
     """Check the fitted input dynamics against the varying-input records: the rate limit is dropped (0,
     none) when it sits near its upper bound or lowers their error by less than MIN_GAIN; the lag, when
     fitted, gives ``result.input_lag`` (estimate, standard error and 95 % interval of the joint fit), or,
-    when their error falls by less than MIN_GAIN against no lag, a warning and a lag of 0."""
+    when their error falls by less than MIN_GAIN against no lag AND its 95 % interval reaches 0 (a short
+    lag on slow switching changes few samples, yet the data may still pin it), a warning and a lag of 0."""
     model = result.model
     names = [t.name for t in tests if t.input_varies]
     by_name = {e.name: e for e in result.estimates}
@@ -113,9 +114,11 @@ def input_dynamics_from_fit(result: FitResult, problem: Problem, tests: list[Pre
         return
     c_fit = varying_cost(model, problem.windows, model.values)
     c_zero = varying_cost(model, problem.windows, model.values, input_lag_s=0.0)
-    if c_fit > (1.0 - MIN_GAIN) * c_zero:
+    separated = bool(np.isfinite(est.ci95[0]) and est.ci95[0] > 0.0 and not est.at_bound)
+    if c_fit > (1.0 - MIN_GAIN) * c_zero and not separated:
         result.warnings.append(f"input lag: not identified by the varying-input tests {names} (the force error "
-                               f"changes < {100 * MIN_GAIN:.0f} % with it; fitted {est.value:.3g} s, set to 0)")
+                               f"changes < {100 * MIN_GAIN:.0f} % with it and its 95 % interval reaches 0; "
+                               f"fitted {est.value:.3g} s, set to 0)")
         _set_input(model, est.name, 0.0)
         return
     result.input_lag = InputLagFit(tau_s=est.value, stderr_s=est.stderr, ci95_s=tuple(est.ci95), cost=c_fit,

@@ -1,4 +1,4 @@
-"""Every figure table of control/README.md, computed from the code.
+"""Every figure table of control/README.md (and those the top-level README.md repeats), computed from the code.
 
     python -m pzdrig.control.readme_tables            # print the tables
     python -m pzdrig.control.readme_tables --check    # exit 1 (with a diff) when the README differs
@@ -30,6 +30,7 @@ from pzdrig.control.simulate import simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "control" / "README.md"
+TOP_README = ROOT / "README.md"  # repeats some of README's regions (a subset), checked and written with it
 SAMPLE_RUN = ROOT / "sample_logs" / "characterisation-sim"
 IDENTIFIED_MODELS = ("tanh", "viscous", "bouc-wen")
 EXPOSURE_MAX_H, EXPOSURE_MIN_H = 24.0, 1.0 / 60.0
@@ -308,6 +309,11 @@ def stale_regions(readme: Path = README, tables: dict[str, str] | None = None) -
     }
 
 
+def regions_of(readme: Path, tables: dict[str, str]) -> dict[str, str]:
+    """The tables of the regions ``readme`` holds (all of them for README, a subset for TOP_README)."""
+    return {n: tables[n] for n in find_regions(readme.read_text())}
+
+
 def write_figures(docs_dir: Path = README.parent / "docs", ctx: TableContext | None = None) -> list[Path]:
     """Redraw the README's figures (PNG; not checked: the bytes depend on matplotlib's version)."""
     from pzdrig.control.plots import sensitivity_plot
@@ -345,16 +351,22 @@ def main(argv: list[str] | None = None) -> int:
     if args.figures:
         for path in write_figures(ctx=ctx):
             print(f"wrote {path}")
+    extra = [TOP_README] if args.readme == README and TOP_README.is_file() else []
     if args.write:
         args.readme.write_text(replace_regions(args.readme.read_text(), tables))
         print(f"wrote {len(tables)} generated regions into {args.readme}")
+        for path in extra:
+            path.write_text(replace_regions(path.read_text(), regions_of(path, tables)))
+            print(f"wrote {len(regions_of(path, tables))} generated regions into {path}")
         return 0
     if args.check:
         stale = stale_regions(args.readme, tables)
+        for path in extra:
+            stale |= {f"{path.name}:{n}": d for n, d in stale_regions(path, regions_of(path, tables)).items()}
         for diff in stale.values():
             sys.stdout.write(diff)
         print(
-            f"{len(stale)} of {len(tables)} generated regions stale: {sorted(stale)}"
+            f"{len(stale)} generated regions stale: {sorted(stale)}"
             if stale
             else "README current"
         )

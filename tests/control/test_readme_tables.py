@@ -6,7 +6,15 @@ import re
 
 import pytest
 from pzdrig.control.readme_regions import find_regions, replace_regions
-from pzdrig.control.readme_tables import README, TABLES, main, stale_regions
+from pzdrig.control.readme_tables import (
+    README,
+    TABLES,
+    TOP_README,
+    main,
+    regions_of,
+    render_all,
+    stale_regions,
+)
 
 #: the hand-written tables of the README (choices and timings, not figures the code computes)
 HAND_WRITTEN_TABLE_HEADERS = {
@@ -17,12 +25,17 @@ HAND_WRITTEN_TABLE_HEADERS = {
 
 
 def test_readme_tables_are_what_the_code_computes() -> None:
-    """Fits the sample_logs exports and runs every table's simulations (about 10-15 s warm)."""
-    stale = stale_regions()
+    """Fits the sample_logs exports and runs every table's simulations (about 10-15 s warm); the
+    top-level README's copies of some regions too."""
+    tables = render_all()
+    stale = stale_regions(README, tables)
+    top = regions_of(TOP_README, tables)
+    stale |= stale_regions(TOP_README, top)
     assert not stale, (
-        "control/README.md is stale; run `python -m pzdrig.control.readme_tables --write`:\n"
+        "control/README.md or README.md is stale; run `python -m pzdrig.control.readme_tables --write`:\n"
         + "".join(stale.values())
     )
+    assert "closed-loop-gap-tanh" in top  # the top-level README's closed-loop table is a generated copy
 
 
 def test_every_figure_table_is_generated() -> None:

@@ -218,8 +218,8 @@ def load_run(run_dir: str | Path, input_source: str | None = None) -> Dataset:
             doc_commands = np.full(len(group), float(meta["voltage_v"]))
         inputs = step_inputs(group, time_s, doc_commands, input_source, f"{run_path}/samples (step {step_index})")
         if not inputs:
-            inputs = [("voltage_v", np.full(len(group), float(meta.get("voltage_v", np.nan))))]
-        for label, input_u in inputs:
+            inputs = [("voltage_v", np.full(len(group), float(meta.get("voltage_v", np.nan))), {})]
+        for label, input_u, extras in inputs:
             suffix = f"/{label}" if len(inputs) > 1 else ""
             record = TestRecord(
                 name=f"{run_id}/step{step_index:03d}{suffix}",
@@ -241,6 +241,7 @@ def load_run(run_dir: str | Path, input_source: str | None = None) -> Dataset:
             )
             if label == "commanded" and doc_commands is not None and "voltage_command_v" not in group:
                 record.provenance["input_source"] = "step voltage_v" if setpoint_only else "voltage_commands"
+            record.provenance.update(extras)
             check_raw_record(record)
             tests.append(record)
     if not tests:

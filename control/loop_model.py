@@ -14,7 +14,7 @@ from pzdrig.identify.kernels import step as identify_step
 from pzdrig.numba_cache import cached_njit
 
 
-@cached_njit
+@cached_njit(nogil=True)  # a whole run: other threads (a service's CAN reader) keep running
 def run_loop_model(
     dt,
     zeta_h,

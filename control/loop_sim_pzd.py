@@ -56,7 +56,7 @@ def sim_pzd_arrays(u0_v: float, temperature_c: float = 40.0, substeps: int = 50)
     )
 
 
-@cached_njit
+@cached_njit(nogil=True)  # a whole run: other threads (a service's CAN reader) keep running
 def run_loop_sim_pzd(
     dt, zeta_h, zeta_dot_h, p, law, lp, c_min, c_max, c_grid, u_grid, dp, ds0, pz, pzs0, am, ams0, slew, n_sub
 ):

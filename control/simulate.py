@@ -77,7 +77,7 @@ class SimResult:
         return 1.0 / (self.time_s[1] - self.time_s[0])
 
 
-@cached_njit
+@cached_njit(nogil=True)  # a whole run: other threads (a service's CAN reader) keep running
 def run_loop_ideal(dt, zeta_h, zeta_dot_h, p, law, lp, c_min, c_max):
     """Closed loop with the ideal damper T = c V; returns the (n_steps, 16) record (see ``simulate``)."""
     n_steps = (zeta_h.shape[0] - 1) // 2

@@ -106,8 +106,9 @@ def make_fixtures(client: httpx.Client, data_dir: Path, protected_users: list[st
     assert all(r.status_code == 202 for r in live_runs), [r.text for r in live_runs]
     first = f"/api/v1/runs/{live_runs[0].json()['id']}"
     deadline = time.monotonic() + 30
-    while (state := client.get(first).json()["state"]) != "running":  # hold needs it running, not arming
-        assert state in ("queued", "arming") and time.monotonic() < deadline, f"{first} is {state}"
+    while (view := client.get(first).json())["state"] != "running":  # hold needs it running, not arming
+        assert view["state"] in ("queued", "arming") and time.monotonic() < deadline, \
+            f"{first} is {view['state']}: {view.get('reason')}"
         time.sleep(0.05)
     return {"run_id": run_id, "sequence_id": sequence.json()["id"], "damper_id": "pzd-fuzz", "job_id": job_id,
             "plots": [Path(p).name for p in job_view["plots"]], "spare_user": "fuzz-spare-user",

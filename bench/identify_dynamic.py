@@ -48,7 +48,7 @@ QUICK_FIELDS = {"damper_id": "pzd-sim", "level_voltages_v": [0.0, 150.0], "sine_
                 "sine_amplitude_mm": 5.0, "sine_warmup_cycles": 0, "sine_cycles": 3, "velocities_mm_s": [20.0, 50.0],
                 "amplitude_mm": 10.0, "triangle_cycles": 2, "random_duration_s": 6.0, "random_warmup_s": 0.5,
                 "random_rms_mm": 3.0}
-FULL_FIELDS = {"damper_id": "pzd-sim", "random_rms_mm": 2.0}
+FULL_FIELDS = {"damper_id": "pzd-sim"}  # the template defaults
 """The template's defaults but 2 mm r.m.s. random motion: with the default 3 mm the first random record
 (PRBS 0/150 V) reaches 0.37 m/s and trips the simulated rig's FORCE_LIMIT (20.1 kN > 20 kN)."""
 SKIP_S = 0.2  # s at the start of each record left out of the pzd cost (the fresh model state settles)

@@ -163,7 +163,8 @@ class DynamicIdentificationTemplate(StepResponseTemplate):
     sine_amplitude_mm: float = Field(10.0, gt=0.0, le=300.0)
     sine_warmup_cycles: int = Field(1, ge=0, le=100)
     sine_cycles: int = Field(3, ge=1, le=1000)
-    random_rms_mm: float = Field(3.0, gt=0.0, le=100.0)
+    random_rms_mm: float = Field(2.0, gt=0.0, le=100.0,
+                                  description="mm r.m.s.; 2 mm at 0.2-8 Hz peaks at about 13 kN on the simulated PZD (3 mm trips the 20 kN force limit at 150 V)")
     random_band_low_hz: float = Field(0.2, gt=0.0, le=500.0)
     random_band_high_hz: float = Field(8.0, gt=0.0, le=500.0)
     random_duration_s: float = Field(40.0, gt=1.0, le=1800.0, description="s per random record")

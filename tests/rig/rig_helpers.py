@@ -11,6 +11,15 @@ import time
 import can
 
 
+def wait_until(predicate, timeout_s: float = 3.0, what: str = "condition") -> None:
+    """Poll ``predicate`` every 5 ms until it holds; AssertionError naming ``what`` after ``timeout_s``."""
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"{what} not met within {timeout_s} s")
+        time.sleep(0.005)
+
+
 def recv_id(bus: can.BusABC, arbitration_id: int, timeout_s: float = 1.0) -> can.Message:
     """Next frame with ``arbitration_id`` (other traffic such as heartbeats is skipped)."""
     deadline = time.monotonic() + timeout_s

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from pzdrig.rig.config import RigLimits
 from pzdrig.rig.rig import Rig
+from rig_helpers import wait_until
 
 sim_module = pytest.importorskip("pzdrig.rig.sim.simulated_rig", reason="rig.sim not available")
 
@@ -20,13 +21,6 @@ SAMPLE_RATE_HZ = 2000
 # The sim shares this process (and a loaded 2-core machine): tolerate scheduling stalls up to 0.5 s
 TOLERANT = {"stale_sample_min_s": 0.5, "status_timeout_s": 0.5}
 
-
-def wait_until(predicate, timeout_s: float = 3.0, what: str = "condition") -> None:
-    deadline = time.monotonic() + timeout_s
-    while not predicate():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"{what} not met within {timeout_s} s")
-        time.sleep(0.005)
 
 
 @pytest.fixture

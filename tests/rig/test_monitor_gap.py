@@ -13,7 +13,7 @@ import pytest
 from pzdrig.rig.config import CanConfig, RigConfig, RigLimits
 from pzdrig.rig.monitor_watch import MONITOR_LOST_SAMPLES
 from pzdrig.rig.rig import Rig
-from rig_helpers import AmplifierResponder, StatusBeacon, recv_id
+from rig_helpers import AmplifierResponder, StatusBeacon, recv_id, wait_until
 
 
 def sample(counter: int) -> can.Message:
@@ -24,13 +24,6 @@ def monitor(counter: int, voltage_v: float) -> can.Message:
     data = counter.to_bytes(2, "little") + round(voltage_v * 100).to_bytes(2, "little", signed=True) + bytes(4)
     return can.Message(arbitration_id=0x181, data=data, is_extended_id=False)
 
-
-def wait_until(predicate, timeout_s: float = 2.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not predicate():
-        if time.monotonic() > deadline:
-            raise AssertionError("condition not met in time")
-        time.sleep(0.005)
 
 
 @pytest.fixture

@@ -8,13 +8,12 @@ when it connects and when interlocks trip.
 from __future__ import annotations
 
 import threading
-import time
 
 import can
 import pytest
 from pzdrig.rig.config import CanConfig, RigConfig, RigLimits
 from pzdrig.rig.rig import Rig, RigError, RigFaulted
-from rig_helpers import AmplifierResponder, StatusBeacon, recv_id
+from rig_helpers import AmplifierResponder, StatusBeacon, recv_id, wait_until
 
 
 def sample_frame(counter: int, displacement_mm: float = 0.0, velocity_mm_s: float = 0.0, force_n: int = 0) -> can.Message:
@@ -22,13 +21,6 @@ def sample_frame(counter: int, displacement_mm: float = 0.0, velocity_mm_s: floa
             + round(velocity_mm_s * 10).to_bytes(2, "little", signed=True) + force_n.to_bytes(2, "little", signed=True))
     return can.Message(arbitration_id=0x180, data=data, is_extended_id=False)
 
-
-def wait_until(predicate, timeout_s: float = 2.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not predicate():
-        if time.monotonic() > deadline:
-            raise AssertionError("condition not met in time")
-        time.sleep(0.005)
 
 
 @pytest.fixture

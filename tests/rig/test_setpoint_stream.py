@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 from pzdrig.rig.config import RigLimits
 from pzdrig.rig.rig import Rig
+from rig_helpers import wait_until
 
 sim_module = pytest.importorskip("pzdrig.rig.sim.simulated_rig", reason="rig.sim not available")
 
@@ -24,13 +25,6 @@ SAMPLE_RATE_HZ = 1000
 TOLERANT = {"stale_sample_min_s": 0.5, "status_timeout_s": 0.5}
 SERVO_LAG_S = 2 * 0.8 / (2 * math.pi * 25.0)  # 2·ζ/ω_n of the sim's servo (25 Hz, ζ 0.8): ramp-following lag
 
-
-def wait_until(predicate, timeout_s: float = 3.0, what: str = "condition") -> None:
-    deadline = time.monotonic() + timeout_s
-    while not predicate():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"{what} not met within {timeout_s} s")
-        time.sleep(0.005)
 
 
 @pytest.fixture

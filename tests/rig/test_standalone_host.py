@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from pzdrig.rig.rig import Rig
 from pzdrig.rig.sim.launcher import SimRigProcess
-from rig_helpers import standalone_rig_config
+from rig_helpers import standalone_rig_config, wait_until
 
 pytest.importorskip("pzdrig.rig.sim.standalone", reason="rig.sim standalone not available")
 
@@ -61,13 +61,6 @@ def standalone():
     finally:
         sim.stop()
 
-
-def wait_until(predicate, timeout_s: float = 3.0, what: str = "condition") -> None:
-    deadline = time.monotonic() + timeout_s
-    while not predicate():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"{what} not met within {timeout_s} s")
-        time.sleep(0.01)
 
 
 def test_rig_over_socketcand_and_pty(standalone):

@@ -197,9 +197,10 @@ def _read_segments(run_path: Path) -> pd.DataFrame:
     return pd.concat(frames, ignore_index=True)
 
 
-def load_run(run_dir: str | Path, input_source: str | None = None) -> Dataset:
+def load_run(run_dir: str | Path, input_source: str | None = None, retime_command: bool = True) -> Dataset:
     """Read a pzdrig run directory (run.json + samples/segment-*.parquet), one TestRecord per step (two
-    with ``input_source="both"`` where the step has both inputs); the input: ``identify.run_inputs``."""
+    with ``input_source="both"`` where the step has both inputs); the input: ``identify.run_inputs``
+    (``retime_command=False``: a commanded input keeps the host's recorded switch instants)."""
     run_path = Path(run_dir)
     src = str(run_path / "run.json")
     meta_doc = read_run_meta(run_path)
@@ -216,7 +217,8 @@ def load_run(run_dir: str | Path, input_source: str | None = None) -> Dataset:
                          and "voltage_v" in meta and not isinstance(meta.get("input"), dict))
         if setpoint_only:  # an older run's constant step: the command was its setpoint throughout
             doc_commands = np.full(len(group), float(meta["voltage_v"]))
-        inputs = step_inputs(group, time_s, doc_commands, input_source, f"{run_path}/samples (step {step_index})")
+        inputs = step_inputs(group, time_s, doc_commands, input_source, f"{run_path}/samples (step {step_index})",
+                             retime_command)
         if not inputs:
             inputs = [("voltage_v", np.full(len(group), float(meta.get("voltage_v", np.nan))), {})]
         for label, input_u, extras in inputs:

@@ -83,3 +83,6 @@ def test_load_run_retimes_the_commanded_input_and_says_so(tmp_path: Path) -> Non
     measured_rec, commanded_rec = load_run(run, "both").tests
     assert measured_rec.provenance["input_source"] == "measured"
     np.testing.assert_array_equal(commanded_rec.input_u, record.input_u)
+    (as_recorded,) = load_run(run, "commanded", retime_command=False).tests
+    assert as_recorded.provenance["input_source"] == "commanded"
+    np.testing.assert_array_equal(as_recorded.input_u, recorded)

@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from pzdrig.service.waveforms import band_noise
 
 PRBS_ORDER = 9
 PRBS_TAPS = (9, 5)  # x^9 + x^5 + 1: period 511
@@ -73,11 +74,6 @@ def telegraph(levels_v: list[float], dwell_s: float, duration_s: float, random: 
 def band_random(mean_v: float, rms_v: float, band_high_hz: float, period_s: float, duration_s: float, seed: int,
                 low_v: float, high_v: float, resolution_s: float) -> list[tuple[float, float]]:
     n = max(2, int(math.ceil(duration_s / period_s)))
-    noise = np.random.default_rng(seed).standard_normal(n)
-    spectrum = np.fft.rfft(noise)
-    spectrum[np.fft.rfftfreq(n, period_s) > band_high_hz] = 0.0
-    spectrum[0] = 0.0
-    u = np.fft.irfft(spectrum, n)
-    rms = float(np.sqrt(np.mean(u ** 2)))
+    u, rms = band_noise(n, period_s, 0.0, band_high_hz, seed)
     u = mean_v + (u * (rms_v / rms) if rms > 0.0 else np.zeros(n))  # no frequency in the band: the mean
     return changes_only(np.arange(n) * period_s, np.clip(u, low_v, high_v), resolution_s)

@@ -104,16 +104,21 @@ def fade(x: np.ndarray, dt_s: float, fade_s: float) -> np.ndarray:
     return out
 
 
+def band_noise(n: int, dt_s: float, band_low_hz: float, band_high_hz: float, seed: int) -> tuple[np.ndarray, float]:
+    """``n`` samples every ``dt_s`` of seeded Gaussian noise kept in [band_low_hz, band_high_hz] (DC always
+    removed), and its r.m.s. (0 when the band holds no frequency of the record)."""
+    spectrum = np.fft.rfft(np.random.default_rng(seed).standard_normal(n))
+    frequencies = np.fft.rfftfreq(n, dt_s)
+    spectrum[(frequencies < band_low_hz) | (frequencies > band_high_hz)] = 0.0
+    spectrum[0] = 0.0
+    x = np.fft.irfft(spectrum, n)
+    return x, float(np.sqrt(np.mean(x ** 2)))
+
+
 def band_random(rms_m: float, band_low_hz: float, band_high_hz: float, duration_s: float, seed: int,
                 dt_s: float, fade_s: float) -> np.ndarray:
     """Seeded band-limited Gaussian displacement of r.m.s. ``rms_m`` (before the fades), m."""
-    n = int(round(duration_s / dt_s)) + 1
-    noise = np.random.default_rng(seed).standard_normal(n)
-    spectrum = np.fft.rfft(noise)
-    frequencies = np.fft.rfftfreq(n, dt_s)
-    spectrum[(frequencies < band_low_hz) | (frequencies > band_high_hz)] = 0.0
-    x = np.fft.irfft(spectrum, n)
-    rms = float(np.sqrt(np.mean(x ** 2)))
+    x, rms = band_noise(int(round(duration_s / dt_s)) + 1, dt_s, band_low_hz, band_high_hz, seed)
     if rms == 0.0:
         raise ValueError(f"band {band_low_hz:g}..{band_high_hz:g} Hz holds no frequency of a {duration_s:g} s record")
     return fade(x * (rms_m / rms), dt_s, fade_s)

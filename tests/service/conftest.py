@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import tempfile
 import time
 from pathlib import Path
 
@@ -88,3 +89,16 @@ def api(sim_api: Api) -> Api:
     sim_api.settle_idle()
     yield sim_api
     sim_api.settle_idle()
+
+
+@pytest.fixture
+def bench(tmp_path: Path):
+    """The step-logic bench (``fake_rig.Bench``: real engine, fake rig and clock) on a RAM disk where there
+    is one (real files, but an fsync costs nothing), else under tmp_path."""
+    from tests.service.fake_rig import Bench
+
+    shm = Path("/dev/shm")
+    with tempfile.TemporaryDirectory(dir=shm if shm.is_dir() else tmp_path) as root:
+        bench = Bench(Path(root))
+        yield bench
+        bench.close()

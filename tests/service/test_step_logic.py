@@ -7,9 +7,7 @@ simulated time, and the test schedules its requests (pause, hold, abort, a fault
 
 from __future__ import annotations
 
-import tempfile
 import threading
-from pathlib import Path
 from types import SimpleNamespace
 
 import pyarrow.parquet as pq
@@ -26,15 +24,6 @@ WARMUP_CYCLES, CYCLES = 1, 2
 DISCARD = int(WARMUP_CYCLES * RATE_HZ / FREQUENCY_HZ)   # 50 samples
 RECORD = int(CYCLES * RATE_HZ / FREQUENCY_HZ)           # 100 samples
 
-
-@pytest.fixture
-def bench(tmp_path: Path):
-    """On a RAM disk where there is one (real files, but an fsync costs nothing), else under tmp_path."""
-    shm = Path("/dev/shm")
-    with tempfile.TemporaryDirectory(dir=shm if shm.is_dir() else tmp_path) as root:
-        bench = Bench(Path(root))
-        yield bench
-        bench.close()
 
 
 def sequence(steps: int = 2, temperature_window: dict | None = None, voltage_switch: dict | None = None) -> Sequence:

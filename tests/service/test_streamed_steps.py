@@ -5,8 +5,6 @@ commands, the input pattern's timing, the recorded window and its new columns, a
 from __future__ import annotations
 
 import json
-import tempfile
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -21,14 +19,6 @@ TELEGRAPH = {"kind": "telegraph", "levels_v": [10.0, 140.0], "dwell_s": 0.05, "s
 RANDOM = {"kind": "random", "rms_mm": 2.0, "band_low_hz": 0.5, "band_high_hz": 8.0, "duration_s": 2.0, "seed": 4,
           "fade_s": 0.2}
 
-
-@pytest.fixture
-def bench(tmp_path: Path):
-    shm = Path("/dev/shm")
-    with tempfile.TemporaryDirectory(dir=shm if shm.is_dir() else tmp_path) as root:
-        bench = Bench(Path(root))
-        yield bench
-        bench.close()
 
 
 def streamed(steps: int = 1, pattern: dict | None = TELEGRAPH, warmup_s: float = 0.5, **extra: object) -> Sequence:
